@@ -1,0 +1,81 @@
+# mecanum-drive robot configuration: the documented default for a typical 30 kg mecanum base.
+#
+# Units are in the key names (SI: m, s, rad, rad/s, m/s, m/s^2).  Axes follow REP-103: x forward,
+# y left, z up, counter-clockwise positive.  Every key below shows its default; keys not listed
+# in the schema are rejected (typos are errors).  Validate a file with:
+#
+#     mecanum-drive config check config/robot.yaml
+
+robot_name: mecanum-demo
+
+# Chassis geometry of the four-wheel X layout (docs/kinematics.md).  Required.
+geometry:
+  wheel_radius_m: 0.0762      # 6-inch mecanum wheel
+  half_wheelbase_m: 0.25      # lx: body centre to the axle line, along x
+  half_track_m: 0.22          # ly: body centre to the wheel's mid-plane, along y
+
+# One board per wheel.  Required: all four wheels, each with a unique node_id.
+#   node_id                 CAN node id of the wheel's board (0..15); frame ids derive from it
+#   direction               +1 if the board's positive speed rolls the robot forward, -1 if the
+#                           motor is mounted mirrored (usual for the left side)
+#   gear_ratio              motor revolutions per wheel revolution
+#   encoder_counts_per_rev  counts per motor revolution, after quadrature decoding
+#   radius_scale            calibration factor on wheel_radius_m (1.0 = nominal)
+wheels:
+  front_left:  {node_id: 0, direction: -1, gear_ratio: 14.0, encoder_counts_per_rev: 4096, radius_scale: 1.0}
+  front_right: {node_id: 1, direction: 1, gear_ratio: 14.0, encoder_counts_per_rev: 4096, radius_scale: 1.0}
+  rear_left:   {node_id: 2, direction: -1, gear_ratio: 14.0, encoder_counts_per_rev: 4096, radius_scale: 1.0}
+  rear_right:  {node_id: 3, direction: 1, gear_ratio: 14.0, encoder_counts_per_rev: 4096, radius_scale: 1.0}
+
+# The bus, in python-can's terms.  `--interface` / `--channel` on the command line override these.
+can:
+  interface: socketcan        # python-can interface name (socketcan, virtual, pcan, ...)
+  channel: can0
+  bitrate: 500000             # bit/s; `config check` prints the worst-case bus load
+
+# The host's fixed-rate control loop.
+control:
+  loop_hz: 100.0              # 50..1000
+  cmd_timeout_s: 0.5          # setpoint older than this -> zero twist
+  timeout_stop: ramp          # ramp: decelerate through the limiter; hard: zero at once
+  out_of_range_setpoint: reject  # reject or clamp setpoints beyond limits.*.velocity (NaN/inf: always rejected)
+  max_wheel_speed_radps: 20.0 # wheel desaturation limit
+  shutdown_zero_cycles: 5     # zero commands sent on shutdown before disarming
+  realtime_priority: null     # SCHED_FIFO priority 1..99 when permitted; null leaves it alone
+  lock_memory: false          # mlockall() when permitted
+  gc_freeze: true             # gc.freeze() after start-up (a full collection costs ~24 ms)
+
+# Body-twist limits per axis, applied before inverse kinematics.  null turns a limit off.
+limits:
+  vx: {velocity_mps: 1.0, acceleration_mps2: 1.0, deceleration_mps2: 2.0, jerk_mps3: null}
+  vy: {velocity_mps: 1.0, acceleration_mps2: 1.0, deceleration_mps2: 2.0, jerk_mps3: null}
+  wz: {velocity_radps: 2.0, acceleration_radps2: 3.0, deceleration_radps2: 6.0, jerk_radps3: null}
+
+# How long the host waits for the boards before it declares a fault.
+health:
+  status_timeout_s: 0.35      # no WheelStatus within this -> board stale -> FAULT
+  feedback_timeout_s: 0.1     # no WheelFeedback within this while ACTIVE -> FAULT
+  arming_timeout_s: 1.0       # not all boards armed within this -> FAULT
+
+# What the wheel boards' firmware is configured to do (the simulator does the same).
+firmware:
+  command_timeout_s: 0.1      # no valid WheelCommand within this -> ramp to zero, fault bit
+  feedback_period_s: 0.01     # WheelFeedback period (100 Hz; boards support up to 1 kHz)
+  status_period_s: 0.1        # WheelStatus heartbeat period
+  stop_deceleration_radps2: 100.0  # the board's own stop ramp
+  imu_period_s: null          # ImuYawRate period if a chassis IMU is on the bus
+
+# Odometry filter.
+odometry:
+  frame_id: odom
+  child_frame_id: base_link
+  wheel_speed_noise_radps: 0.05
+
+# The simulated wheel firmware (mecanum-drive sim, run --simulate).
+sim:
+  motor_time_constant_s: 0.03
+  max_wheel_accel_radps2: 200.0
+  max_wheel_speed_radps: 25.0
+  velocity_noise_radps: 0.005
+  feedback_jitter_s: 0.0002
+  seed: 0

@@ -1,0 +1,1 @@
+"""Subcommands of the ``mecanum-drive`` command line (one module each)."""
