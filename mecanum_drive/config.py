@@ -296,8 +296,8 @@ class _Parser:
         fields = {f.name: f for f in dataclasses.fields(cls)}
         for key in data:
             if not isinstance(key, str) or key not in fields:
-                close = difflib.get_close_matches(str(key), list(fields), n=1)
-                hint = f"; did you mean {close[0]!r}?" if close else ""
+                close = _suggest(str(key), list(fields))
+                hint = f"; did you mean {close!r}?" if close else ""
                 self.fail(
                     _join(path, str(key)),
                     f"unknown key{hint} (allowed: {', '.join(fields)})",
@@ -369,6 +369,16 @@ class _Parser:
             self.fail(path, f"got {raw!r}, expected {expected}")
             return _NO_VALUE
         return tp(raw)
+
+
+def _suggest(key: str, allowed: list[str]) -> str | None:
+    """The allowed key a typo most likely meant: a close match, or one the key is a prefix of
+    (``jerk`` -> ``jerk_radps3``: the unit suffix was forgotten)."""
+    close = difflib.get_close_matches(key, allowed, n=1)
+    if close:
+        return close[0]
+    prefixed = [a for a in allowed if a.startswith(key + "_")]
+    return prefixed[0] if len(prefixed) == 1 else None
 
 
 def _join(path: str, key: str) -> str:
