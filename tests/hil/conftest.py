@@ -1,0 +1,171 @@
+"""Fixtures for the hardware-in-the-loop suite on a real SocketCAN vcan bus.
+
+The suite runs through ``tools/hil`` (natively or in a throw-away VM, see ``docs/hil.md``).
+Fixtures:
+
+- ``vcan_channel``: the channel name from ``MECANUM_VCAN_CHANNEL`` (default ``vcan0``), checked
+  to be a CAN interface that is up and opens with python-can's ``socketcan`` interface. When it
+  is not usable the test FAILS under ``CI=true`` or ``MECANUM_HIL_REQUIRE=1`` (tools/hil sets
+  it) and is skipped with the reason otherwise.
+- ``open_bus``: opens ``socketcan`` buses on that channel and shuts every one down at teardown.
+- ``start_process``: starts a child with the repo's interpreter (by default
+  ``.venv/bin/python -m mecanum_drive ARGS``), logs its stdout/stderr to files, shows its stderr
+  in the report of a failed test, and always kills and reaps it (its whole process group).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+from hil_process import LoggedProcess, stop_process
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+#: The interpreter children run with: the project's virtualenv, as tools/hil uses it.
+HIL_PYTHON = (
+    str(REPO_ROOT / ".venv" / "bin" / "python")
+    if (REPO_ROOT / ".venv" / "bin" / "python").exists()
+    else sys.executable
+)
+DEFAULT_CHANNEL = "vcan0"
+#: Seconds a child gets to exit after SIGTERM before SIGKILL (generous: emulated guests are slow).
+TERMINATE_GRACE_S = 10.0
+#: Lines of a child's stderr shown in a failed test's report.
+STDERR_TAIL_LINES = 200
+
+_ARPHRD_CAN = 280  # /sys/class/net/<if>/type of a CAN interface (linux/if_arp.h)
+_IFF_UP = 0x1  # /sys/class/net/<if>/flags bit (linux/if.h)
+
+_PROCESSES_KEY = pytest.StashKey[list[LoggedProcess]]()
+
+
+def channel_required() -> bool:
+    """Return whether an unusable channel must fail the suite instead of skipping it."""
+    return os.environ.get("CI", "").lower() in {"true", "1"} or (
+        os.environ.get("MECANUM_HIL_REQUIRE") == "1"
+    )
+
+
+def channel_problem(channel: str) -> str | None:
+    """Return why ``channel`` cannot carry the suite's frames, or ``None`` when it can.
+
+    :param channel: network interface name, e.g. ``vcan0``.
+    """
+    sysfs = Path("/sys/class/net") / channel
+    if not sysfs.exists():
+        return f"no network interface {channel!r} (create it: sudo tools/vcan-setup {channel})"
+    if int((sysfs / "type").read_text()) != _ARPHRD_CAN:
+        return f"{channel!r} is not a CAN interface"
+    if not int((sysfs / "flags").read_text(), 16) & _IFF_UP:
+        return f"{channel!r} is down (sudo ip link set up {channel})"
+    try:
+        can.Bus(interface="socketcan", channel=channel).shutdown()
+    except (OSError, can.CanError) as exc:
+        return f"python-can cannot open socketcan channel {channel!r}: {exc}"
+    return None
+
+
+@pytest.fixture(scope="session")
+def vcan_channel() -> str:
+    """Return the usable vcan channel name from ``MECANUM_VCAN_CHANNEL``; fail or skip if none."""
+    channel = os.environ.get("MECANUM_VCAN_CHANNEL", DEFAULT_CHANNEL)
+    problem = channel_problem(channel)
+    if problem is not None:
+        message = f"vcan channel {channel!r} (MECANUM_VCAN_CHANNEL) is not usable: {problem}"
+        if channel_required():
+            pytest.fail(f"{message} [CI/tools/hil: failing, not skipping]", pytrace=False)
+        pytest.skip(message)
+    return channel
+
+
+@pytest.fixture
+def open_bus(vcan_channel: str) -> Iterator[Callable[..., can.BusABC]]:
+    """Yield ``open_bus(**kwargs)``: a socketcan bus on the vcan channel, shut down at teardown.
+
+    Keyword arguments go to :class:`can.Bus` (``can_filters``, ``receive_own_messages``, ...).
+    """
+    buses: list[can.BusABC] = []
+
+    def _open(**kwargs: Any) -> can.BusABC:
+        kwargs.setdefault("channel", vcan_channel)
+        bus = can.Bus(interface="socketcan", **kwargs)
+        buses.append(bus)
+        return bus
+
+    yield _open
+    for bus in reversed(buses):
+        bus.shutdown()
+
+
+@pytest.fixture
+def start_process(
+    request: pytest.FixtureRequest, tmp_path: Path
+) -> Iterator[Callable[..., LoggedProcess]]:
+    """Yield ``start_process(args, *, module="mecanum_drive", env=None, label=None)``.
+
+    Starts ``HIL_PYTHON -m module *args`` (``module=None``: ``HIL_PYTHON *args``, for a script)
+    in the repo root, in its own process group, with ``PYTHONUNBUFFERED=1`` and ``env`` laid
+    over the current environment. Returns the :class:`LoggedProcess` (a ``Popen``). At teardown
+    every child is terminated (SIGTERM, then SIGKILL after ``TERMINATE_GRACE_S``) and reaped; a
+    failed test's report shows each child's stderr.
+    """
+    processes: list[LoggedProcess] = []
+    request.node.stash[_PROCESSES_KEY] = processes
+
+    def _start(
+        args: Sequence[str | os.PathLike[str]],
+        *,
+        module: str | None = "mecanum_drive",
+        env: Mapping[str, str] | None = None,
+        label: str | None = None,
+    ) -> LoggedProcess:
+        argv = [HIL_PYTHON, *(["-m", module] if module else []), *map(os.fspath, args)]
+        name = label or (module or Path(os.fspath(args[0])).stem)
+        index = len(processes)
+        stdout_path = tmp_path / f"proc{index}-{name}.stdout"
+        stderr_path = tmp_path / f"proc{index}-{name}.stderr"
+        child_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        with stdout_path.open("wb") as out, stderr_path.open("wb") as err:
+            process = LoggedProcess(
+                argv,
+                cwd=REPO_ROOT,
+                env=child_env,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=err,
+                start_new_session=True,
+            )
+        process.label = name
+        process.stdout_path = stdout_path
+        process.stderr_path = stderr_path
+        processes.append(process)
+        return process
+
+    yield _start
+    for process in reversed(processes):
+        stop_process(process, TERMINATE_GRACE_S)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(
+    item: pytest.Item, call: pytest.CallInfo[None]
+) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+    """Attach the stderr of the test's children to the report of a failed phase."""
+    report: pytest.TestReport = yield
+    if report.failed:
+        for process in item.stash.get(_PROCESSES_KEY, []):
+            lines = process.stderr_text().splitlines()[-STDERR_TAIL_LINES:]
+            state = "running" if process.poll() is None else f"exit status {process.returncode}"
+            report.sections.append(
+                (
+                    f"stderr of child {process.label!r} ({state}; {process.stderr_path})",
+                    "\n".join(lines) or "(empty)",
+                )
+            )
+    return report
