@@ -1,0 +1,14 @@
+# Traction loss: the rear-left wheel spins on a slippery patch (the ground follows a quarter of
+# its rolling speed), then the front-right motor trips on over-current.
+name: wheel-slip
+description: rear_left slips for 2 s, then front_right latches over-current
+events:
+  - at_s: 1.0
+    fault: slip
+    wheel: rear_left
+    ground_fraction: 0.25
+    duration_s: 2.0
+  - at_s: 4.0
+    fault: latch_fault
+    wheel: front_right
+    flag: over_current     # also over_temperature, under_voltage, encoder_fault, ...
