@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import sys
 
-from mecanum_drive.commands.kinematics_cmd import kinematics_from_config
 from mecanum_drive.config import load_config
-from mecanum_drive.kinematics import desaturate
+from mecanum_drive.kinematics import desaturate, kinematics_from_config
 from mecanum_drive.se2 import Twist
 from mecanum_drive.wheels import WheelSpeeds
 

@@ -20,12 +20,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mecanum_drive.errors import KinematicsError, SingularLayoutError
 from mecanum_drive.se2 import Twist
 from mecanum_drive.wheels import WHEEL_ORDER, FloatArray, Wheel, WheelSpeeds
+
+if TYPE_CHECKING:
+    from mecanum_drive.config import RobotConfig
 
 #: |sin(gamma)| below this makes a roller parallel to its wheel axis: no lateral force, singular.
 _MIN_SIN_GAMMA = 1e-9
@@ -318,3 +322,14 @@ class MecanumKinematics:
     def slip_residual(self, speeds_radps: FloatArray) -> float:
         """Euclidean norm (rad/s) of :meth:`slip_residual_vector`; 0 for consistent wheels."""
         return float(np.linalg.norm(self.slip_residual_vector(speeds_radps)))
+
+
+def kinematics_from_config(cfg: RobotConfig) -> MecanumKinematics:
+    """The four-wheel model of a robot configuration (nominal radius times ``radius_scale``)."""
+    geo = cfg.geometry
+    return MecanumKinematics.standard(
+        geo.wheel_radius_m,
+        geo.half_wheelbase_m,
+        geo.half_track_m,
+        radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
+    )

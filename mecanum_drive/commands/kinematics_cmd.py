@@ -8,21 +8,12 @@ from typing import Any
 
 from mecanum_drive.cli import EXIT_OK
 from mecanum_drive.commands.common import add_config_option, finite_float
-from mecanum_drive.config import RobotConfig, load_config
-from mecanum_drive.kinematics import MecanumKinematics
+from mecanum_drive.config import load_config
+from mecanum_drive.kinematics import kinematics_from_config
 from mecanum_drive.se2 import Twist
 from mecanum_drive.wheels import WHEEL_ORDER, Wheel, WheelSpeeds
 
-
-def kinematics_from_config(cfg: RobotConfig) -> MecanumKinematics:
-    """The four-wheel model of a robot configuration (nominal radius times radius_scale)."""
-    geo = cfg.geometry
-    return MecanumKinematics.standard(
-        geo.wheel_radius_m,
-        geo.half_wheelbase_m,
-        geo.half_track_m,
-        radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
-    )
+__all__ = ["kinematics_from_config", "register"]
 
 
 def register(subparsers: Any) -> None:
