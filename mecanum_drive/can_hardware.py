@@ -127,6 +127,24 @@ class CanDriveHardware:
         self._thread = threading.Thread(target=self._reader, name="mecanum-can-rx", daemon=True)
         self._thread.start()
 
+    @classmethod
+    def open(
+        cls,
+        cfg: RobotConfig,
+        *,
+        codec: Codec | None = None,
+        on_frame: Callable[[can.Message], None] | None = None,
+    ) -> CanDriveHardware:
+        """Open the configured bus with kernel-side filters for exactly the frames the host
+        needs (feedback, status, IMU of the configured boards) and start receiving.
+
+        :raises DriveError: the bus cannot be opened.
+        """
+        codec = codec or default_codec()
+        filters = codec.receive_filters([cfg.wheels[w].node_id for w in WHEEL_ORDER])
+        bus = open_bus(cfg.can, receive_filters=filters)
+        return cls(bus, cfg, codec=codec, on_frame=on_frame)
+
     # -- receive ---------------------------------------------------------------------------------
 
     def _reader(self) -> None:
