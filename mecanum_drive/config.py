@@ -23,6 +23,7 @@ from typing import Any, Literal
 
 import yaml
 
+from firmware_proto.busload import MAX_FRACTION, BusLoad, worst_case_bus_load
 from mecanum_drive.errors import ConfigError, ConfigIssue
 from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
@@ -466,6 +467,34 @@ def _rule_jerk_needs_acceleration(cfg: RobotConfig, fail: Callable[[str, str], N
 
 
 _RULES: list[_Rule] = [_rule_unique_node_ids, _rule_timeouts, _rule_jerk_needs_acceleration]
+
+
+def bus_load(cfg: RobotConfig) -> BusLoad:
+    """The worst-case CAN bus load of a configuration (``firmware_proto.busload``)."""
+    fw = cfg.firmware
+    return worst_case_bus_load(
+        bitrate=cfg.can.bitrate,
+        loop_hz=cfg.control.loop_hz,
+        feedback_hz=1.0 / fw.feedback_period_s,
+        status_hz=1.0 / fw.status_period_s,
+        boards=len(WHEEL_ORDER),
+        imu_hz=None if fw.imu_period_s is None else 1.0 / fw.imu_period_s,
+    )
+
+
+def _rule_bus_load(cfg: RobotConfig, fail: Callable[[str, str], None]) -> None:
+    load = bus_load(cfg)
+    if load.fraction > MAX_FRACTION:
+        fail(
+            "can.bitrate",
+            f"got {cfg.can.bitrate} with control.loop_hz = {cfg.control.loop_hz:g} and "
+            f"firmware.feedback_period_s = {cfg.firmware.feedback_period_s:g}: worst-case bus "
+            f"load {load.percent:.1f} %, expected at most {100 * MAX_FRACTION:g} %; raise "
+            "can.bitrate or lower control.loop_hz (or the feedback rate)",
+        )
+
+
+_RULES.append(_rule_bus_load)
 
 
 def parse_config(data: object, source: str = "configuration") -> RobotConfig:
