@@ -126,7 +126,8 @@ def start_process(
         label: str | None = None,
     ) -> LoggedProcess:
         argv = [HIL_PYTHON, *(["-m", module] if module else []), *map(os.fspath, args)]
-        name = label or (module or Path(os.fspath(args[0])).stem)
+        first = os.fspath(args[0]) if args else ""
+        name = label or module or (Path(first).stem if first[:1] not in ("", "-") else "python")
         index = len(processes)
         stdout_path = tmp_path / f"proc{index}-{name}.stdout"
         stderr_path = tmp_path / f"proc{index}-{name}.stderr"
