@@ -71,6 +71,18 @@ odometry:
   child_frame_id: base_link
   wheel_speed_noise_radps: 0.05
 
+# The keyboard jog tool (mecanum-drive jog, docs/jog.md).  Speeds are also capped by limits.*.
+jog:
+  linear_speed_mps: 0.2       # starting linear speed (q/z, w/x scale it by 1.1 / 0.9)
+  angular_speed_radps: 0.5    # starting angular speed (q/z, e/c)
+  max_linear_speed_mps: 0.5   # ceiling of the speed keys
+  max_angular_speed_radps: 1.0
+  deadman_timeout_s: 0.7      # stop this long after a new key: > the terminal's repeat delay
+  repeat_timeout_s: 0.3       # stop this long after the last repeat of a held key
+  send_hz: 20.0               # twist re-sent this often (>= 2 / control.cmd_timeout_s)
+  status_hz: 10.0             # screen refresh
+  disarm_on_exit: true        # disarm after commanding zero when the jog exits
+
 # The simulated wheel firmware (mecanum-drive sim, run --simulate).
 sim:
   motor_time_constant_s: 0.03

@@ -241,6 +241,34 @@ class SimConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class JogConfig:
+    """The keyboard jog tool, ``mecanum-drive jog`` (docs/jog.md).
+
+    The deadman stops motion when keys stop arriving: ``deadman_timeout_s`` after a new key
+    (longer than a terminal's key-repeat delay, typically 0.5-0.66 s, so a held key never
+    stutters), ``repeat_timeout_s`` once that key repeats (longer than the repeat interval,
+    typically 30-40 ms, plus network jitter over SSH), so a release stops quickly.
+    """
+
+    #: Starting speeds (conservative: teleop_twist_keyboard starts at 0.5 m/s and 1.0 rad/s).
+    linear_speed_mps: float = bounded(0.2, gt=0.0, le=5.0)
+    angular_speed_radps: float = bounded(0.5, gt=0.0, le=10.0)
+    #: Ceilings of the speed keys (q/z, w/x, e/c); ``limits.*.velocity_*`` caps them too.
+    max_linear_speed_mps: float = bounded(0.5, gt=0.0, le=5.0)
+    max_angular_speed_radps: float = bounded(1.0, gt=0.0, le=10.0)
+    #: Deadman after a new key press: longer than the terminal's initial key-repeat delay.
+    deadman_timeout_s: float = bounded(0.7, gt=0.0, le=5.0)
+    #: Deadman while a key repeats: longer than the repeat interval (plus jitter).
+    repeat_timeout_s: float = bounded(0.3, gt=0.0, le=5.0)
+    #: How often the jog re-sends its twist (the daemon's control.cmd_timeout_s must not trip).
+    send_hz: float = bounded(20.0, ge=2.0, le=200.0)
+    #: Status refresh rate of the screen.
+    status_hz: float = bounded(10.0, ge=1.0, le=100.0)
+    #: Disarm the drive when the jog exits (after commanding zero).
+    disarm_on_exit: bool = True
+
+
+@dataclass(frozen=True, slots=True)
 class RobotConfig:
     """The whole robot configuration."""
 
@@ -253,6 +281,7 @@ class RobotConfig:
     firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    jog: JogConfig = field(default_factory=JogConfig)
     robot_name: str = "mecanum"
 
     def to_dict(self) -> dict[str, Any]:
@@ -466,7 +495,40 @@ def _rule_jerk_needs_acceleration(cfg: RobotConfig, fail: Callable[[str, str], N
             )
 
 
-_RULES: list[_Rule] = [_rule_unique_node_ids, _rule_timeouts, _rule_jerk_needs_acceleration]
+def _rule_jog(cfg: RobotConfig, fail: Callable[[str, str], None]) -> None:
+    jog = cfg.jog
+    if jog.linear_speed_mps > jog.max_linear_speed_mps:
+        fail(
+            "jog.linear_speed_mps",
+            f"got {jog.linear_speed_mps:g}, expected at most jog.max_linear_speed_mps "
+            f"({jog.max_linear_speed_mps:g})",
+        )
+    if jog.angular_speed_radps > jog.max_angular_speed_radps:
+        fail(
+            "jog.angular_speed_radps",
+            f"got {jog.angular_speed_radps:g}, expected at most jog.max_angular_speed_radps "
+            f"({jog.max_angular_speed_radps:g})",
+        )
+    if jog.repeat_timeout_s > jog.deadman_timeout_s:
+        fail(
+            "jog.repeat_timeout_s",
+            f"got {jog.repeat_timeout_s:g}, expected at most jog.deadman_timeout_s "
+            f"({jog.deadman_timeout_s:g})",
+        )
+    if 2.0 / jog.send_hz > cfg.control.cmd_timeout_s:
+        fail(
+            "jog.send_hz",
+            f"got {jog.send_hz:g}, expected at least 2 / control.cmd_timeout_s "
+            f"({2.0 / cfg.control.cmd_timeout_s:g} Hz), so a held key never times out",
+        )
+
+
+_RULES: list[_Rule] = [
+    _rule_unique_node_ids,
+    _rule_timeouts,
+    _rule_jerk_needs_acceleration,
+    _rule_jog,
+]
 
 
 def bus_load(cfg: RobotConfig) -> BusLoad:
