@@ -30,6 +30,7 @@ EXIT_INTERRUPTED = 130
 COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.commands.config_cmd",
     "mecanum_drive.commands.kinematics_cmd",
+    "mecanum_drive.commands.monitor_cmd",
 )
 
 log = logging.getLogger("mecanum_drive")

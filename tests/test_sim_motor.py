@@ -147,16 +147,19 @@ def test_motor_velocity_noise_is_seeded_and_has_its_sigma() -> None:
     assert make_motor(noise=0.0).measured_velocity_radps() == 0.0
 
 
-def test_motor_current_grows_with_speed_and_acceleration() -> None:
+def test_motor_current_follows_torque_and_its_sign() -> None:
     motor = make_motor(accel=100.0)
-    idle = motor.current_a()
-    motor.step(20.0, 0.01)  # accelerating at the limit
+    assert motor.current_a() == 0.0  # at rest: no torque
+    motor.step(20.0, 0.01)  # accelerating at the limit (100 rad/s^2), at 1 rad/s
     accelerating = motor.current_a()
+    assert accelerating == pytest.approx(0.2 + 0.05 * 1.0 + 0.01 * 100.0)
     for _ in range(100):
         motor.step(20.0, 0.01)
     cruising = motor.current_a()
-    assert idle == pytest.approx(0.2)
-    assert accelerating > cruising > idle
+    assert accelerating > cruising > 0.2
+    backwards = make_motor(accel=100.0)
+    backwards.step(-20.0, 0.01)
+    assert backwards.current_a() == pytest.approx(-accelerating)
 
 
 @pytest.mark.parametrize("dt", [-0.001, math.nan, math.inf])

@@ -39,8 +39,8 @@ class MotorParams:
     :param max_speed_radps: speed limit at the wheel, rad/s (> 0).
     :param counts_per_wheel_rad: encoder counts per radian of wheel rotation (> 0).
     :param velocity_noise_radps: 1-sigma Gaussian noise of the velocity measurement, rad/s.
-    :param idle_current_a: motor current at standstill, A.
-    :param current_per_radps_a: current per rad/s of wheel speed (friction, back-EMF losses), A.
+    :param friction_current_a: current against Coulomb friction while turning, A.
+    :param current_per_radps_a: current per rad/s of wheel speed (viscous friction), A.
     :param current_per_radps2_a: current per rad/s^2 of wheel acceleration (inertia), A.
     """
 
@@ -49,7 +49,7 @@ class MotorParams:
     max_speed_radps: float
     counts_per_wheel_rad: float
     velocity_noise_radps: float = 0.0
-    idle_current_a: float = 0.2
+    friction_current_a: float = 0.2
     current_per_radps_a: float = 0.05
     current_per_radps2_a: float = 0.01
 
@@ -165,13 +165,12 @@ class Motor:
         return self._velocity_radps + noise
 
     def current_a(self) -> float:
-        """Motor current, A (magnitude): idle + speed term + inertia term."""
+        """Motor current, A, positive when driving in the positive direction: Coulomb friction
+        (while turning), viscous friction and inertia (torque is proportional to current)."""
         p = self._params
-        return (
-            p.idle_current_a
-            + p.current_per_radps_a * abs(self._velocity_radps)
-            + p.current_per_radps2_a * abs(self._accel_radps2)
-        )
+        omega = self._velocity_radps
+        coulomb = math.copysign(p.friction_current_a, omega) if omega != 0.0 else 0.0
+        return coulomb + p.current_per_radps_a * omega + p.current_per_radps2_a * self._accel_radps2
 
     def freeze_encoder(self) -> None:
         """The encoder stops counting and holds its present count."""
