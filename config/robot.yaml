@@ -65,11 +65,31 @@ firmware:
   stop_deceleration_radps2: 100.0  # the board's own stop ramp
   imu_period_s: null          # ImuYawRate period if a chassis IMU is on the bus
 
-# Odometry filter.
+# Odometry filter (docs/odometry.md).  A "density" q grows a variance by q^2 * dt; the per-distance
+# and per-angle terms by q^2 * |v| dt and q^2 * |wz| dt.
 odometry:
   frame_id: odom
   child_frame_id: base_link
-  wheel_speed_noise_radps: 0.05
+  wheel_speed_noise_radps: 0.05   # 1-sigma of a wheel's mean speed over one feedback period
+  stamp_noise_s: 2.0e-5           # 1-sigma of a feedback sample's timestamp
+  twist_variance_floor: 1.0e-8    # added to each variance of the measured twist
+  linear_accel_noise_mps2: 0.1    # twist random walk density, m/s^2/sqrt(Hz)
+  angular_accel_noise_radps2: 0.3 # twist random walk density, rad/s^2/sqrt(Hz)
+  accel_noise_gain: 1.0           # the twist may also change by gain * |measured accel| * dt
+  position_noise_floor_m: 1.0e-4  # drift at standstill, m/sqrt(s) (never zero)
+  position_noise_per_sqrt_m: 0.002  # m per sqrt(m travelled)
+  heading_noise_floor_rad: 1.0e-4 # drift at standstill, rad/sqrt(s) (never zero)
+  heading_noise_per_sqrt_rad: 0.002 # rad per sqrt(rad turned)
+  heading_noise_per_sqrt_m: 0.001 # rad per sqrt(m travelled)
+  slip_gate_chi2: 10.83           # kinematic slip residual (1 dof, 99.9 %): suspect a wheel above
+  innovation_gate_chi2: 16.27     # innovation (3 dof, 99.9 %): down-weight above
+  reject_gate_chi2: 400.0         # innovation: reject above
+  max_consecutive_rejections: 10  # then take the next measurement anyway (down-weighted)
+  encoder_jump_limit_radps: 60.0  # a position change faster than this is a reset (re-sync)
+  max_sample_interval_s: 0.5      # a wheel silent longer than this is re-synced, not integrated
+  imu_yaw_rate_noise_radps: 0.01  # 1-sigma of the IMU yaw rate (used when an IMU is on the bus)
+  imu_gate_chi2: 10.83            # IMU yaw-rate innovation (1 dof): reject above
+  unused_axis_variance: 1.0e+6    # published variance of z, roll, pitch (never 1e308)
 
 # The keyboard jog tool (mecanum-drive jog, docs/jog.md).  Speeds are also capped by limits.*.
 jog:

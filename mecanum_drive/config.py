@@ -220,12 +220,54 @@ class FirmwareConfig:
 
 @dataclass(frozen=True, slots=True)
 class OdometryConfig:
-    """Frames and noise settings of the odometry filter."""
+    """Frames, noise models and gates of the odometry filter (docs/odometry.md).
+
+    A "density" ``q`` makes a variance grow by ``q^2 * dt``; per-distance and per-angle terms by
+    ``q^2 * |v| dt`` and ``q^2 * |wz| dt``.
+    """
 
     frame_id: str = "odom"
     child_frame_id: str = "base_link"
-    #: 1-sigma noise of one wheel's speed measurement.
+    #: 1-sigma noise of one wheel's mean speed over one feedback period (rollers, contact).
     wheel_speed_noise_radps: float = bounded(0.05, gt=0.0)
+    #: 1-sigma noise of a feedback sample's timestamp.
+    stamp_noise_s: float = bounded(2e-5, ge=0.0, le=0.01)
+    #: Floor added to each variance of the measured twist, (m/s)^2 and (rad/s)^2.
+    twist_variance_floor: float = bounded(1e-8, gt=0.0, le=1.0)
+    #: Twist random walk: density of the linear acceleration, m/s^2/sqrt(Hz).
+    linear_accel_noise_mps2: float = bounded(0.1, gt=0.0, le=100.0)
+    #: Twist random walk: density of the angular acceleration, rad/s^2/sqrt(Hz).
+    angular_accel_noise_radps2: float = bounded(0.3, gt=0.0, le=1000.0)
+    #: The twist may also change by this many times (measured acceleration * dt) per interval.
+    accel_noise_gain: float = bounded(1.0, ge=0.0, le=100.0)
+    #: Position drift density at standstill, m/sqrt(s) (never zero: coarse encoders).
+    position_noise_floor_m: float = bounded(1e-4, gt=0.0, le=1.0)
+    #: Position noise per square root of the distance travelled, m/sqrt(m).
+    position_noise_per_sqrt_m: float = bounded(2e-3, ge=0.0, le=1.0)
+    #: Heading drift density at standstill, rad/sqrt(s).
+    heading_noise_floor_rad: float = bounded(1e-4, gt=0.0, le=1.0)
+    #: Heading noise per square root of the angle turned, rad/sqrt(rad).
+    heading_noise_per_sqrt_rad: float = bounded(2e-3, ge=0.0, le=1.0)
+    #: Heading noise per square root of the distance travelled, rad/sqrt(m).
+    heading_noise_per_sqrt_m: float = bounded(1e-3, ge=0.0, le=1.0)
+    #: Slip gate: the kinematic residual's chi-square (1 dof) above which a wheel is suspected.
+    slip_gate_chi2: float = bounded(10.83, gt=0.0)
+    #: The innovation's chi-square (3 dof) above which a twist measurement is down-weighted.
+    innovation_gate_chi2: float = bounded(16.27, gt=0.0)
+    #: The innovation's chi-square above which a twist measurement is rejected outright.
+    reject_gate_chi2: float = bounded(400.0, gt=0.0)
+    #: After this many rejections in a row the next measurement is taken (down-weighted).
+    max_consecutive_rejections: int = bounded(10, ge=1, le=10_000)
+    #: An encoder position change faster than this wheel speed is a reset, not motion.
+    encoder_jump_limit_radps: float = bounded(60.0, gt=0.0)
+    #: A wheel silent for longer than this is re-synchronised, not integrated across the gap.
+    max_sample_interval_s: float = bounded(0.5, gt=0.0, le=10.0)
+    #: 1-sigma noise of the IMU yaw rate.
+    imu_yaw_rate_noise_radps: float = bounded(0.01, gt=0.0)
+    #: The IMU yaw rate's chi-square (1 dof) above which it is rejected.
+    imu_gate_chi2: float = bounded(10.83, gt=0.0)
+    #: Variance published for the axes a planar robot does not estimate (z, roll, pitch...).
+    unused_axis_variance: float = bounded(1e6, gt=0.0, le=1e12)
 
 
 @dataclass(frozen=True, slots=True)

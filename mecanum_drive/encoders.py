@@ -96,6 +96,7 @@ class EncoderTracker:
         "_jump_limit_counts_ps",
         "_jump_slack_counts",
         "_last_counts",
+        "_last_delta_counts",
         "_last_stamp_s",
         "_max_interval_s",
         "_unwrapped_counts",
@@ -132,6 +133,7 @@ class EncoderTracker:
         self._last_counts: int | None = None
         self._last_stamp_s = -math.inf
         self._unwrapped_counts = 0
+        self._last_delta_counts = 0
         self._ever_primed = False
         #: Re-synchronisations after an implausible jump.
         self.jump_resyncs = 0
@@ -190,6 +192,23 @@ class EncoderTracker:
         :returns: the delta, or None when the sample primes, re-synchronises, or is ignored
             (see :attr:`last_event`).
         """
+        previous_s = self._last_stamp_s
+        delta_rad = self.advance(position_counts, stamp_s)
+        if delta_rad is None:
+            return None
+        return EncoderDelta(
+            delta_rad=delta_rad,
+            interval_s=stamp_s - previous_s,
+            stamp_s=stamp_s,
+            delta_counts=self._last_delta_counts,
+        )
+
+    def advance(self, position_counts: int, stamp_s: float) -> float | None:
+        """:meth:`update` without the result object (the odometry's per-cycle path).
+
+        :returns: the wheel rotation in rad since the previous sample (whose timestamp was
+            :attr:`last_stamp_s` before the call), or None as :meth:`update`.
+        """
         counts = int(position_counts) % COUNTS_MODULUS
         last = self._last_counts
         if not math.isfinite(stamp_s):
@@ -211,24 +230,22 @@ class EncoderTracker:
                 EncoderEvent.DUPLICATE if interval_s == 0.0 else EncoderEvent.OUT_OF_ORDER
             )
             return None
-        delta_counts = wrap_counts_delta(counts, last)
+        # Signed int32 difference, as wrap_counts_delta (inlined: this runs 4x per cycle).
+        delta_counts = ((counts - last + _HALF_MODULUS) % COUNTS_MODULUS) - _HALF_MODULUS
+        self._last_counts = counts
+        self._last_stamp_s = stamp_s
         if interval_s > self._max_interval_s:
             self.gap_resyncs += 1
-            self._accept(counts, stamp_s, EncoderEvent.RESYNC_GAP)
+            self.last_event = EncoderEvent.RESYNC_GAP
             return None
-        limit = self._jump_limit_counts_ps * interval_s + self._jump_slack_counts
-        if abs(delta_counts) > limit:
+        if abs(delta_counts) > self._jump_limit_counts_ps * interval_s + self._jump_slack_counts:
             self.jump_resyncs += 1
-            self._accept(counts, stamp_s, EncoderEvent.RESYNC_JUMP)
+            self.last_event = EncoderEvent.RESYNC_JUMP
             return None
         self._unwrapped_counts += delta_counts
-        self._accept(counts, stamp_s, EncoderEvent.DELTA)
-        return EncoderDelta(
-            delta_rad=self._direction * delta_counts / self._counts_per_rad,
-            interval_s=interval_s,
-            stamp_s=stamp_s,
-            delta_counts=delta_counts,
-        )
+        self._last_delta_counts = delta_counts
+        self.last_event = EncoderEvent.DELTA
+        return self._direction * delta_counts / self._counts_per_rad
 
     def _accept(self, counts: int, stamp_s: float, event: EncoderEvent) -> None:
         self._last_counts = counts
