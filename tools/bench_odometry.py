@@ -26,7 +26,7 @@ The baseline, in the same runs, is ros2_controllers' mecanum odometry: the repor
 through forward kinematics, integrated first-order (heading first, then the position with the
 new heading) with the loop's dt.
 
-Usage: ``tools/bench_odometry.py [--config PATH] [--seed N] [--out PATH]``
+Usage: ``.venv/bin/python tools/bench_odometry.py [--config PATH] [--seed N] [--out PATH]``
 """
 
 from __future__ import annotations
