@@ -40,7 +40,6 @@ harmless).  Readings are clamped to what the DBC can carry (its signals saturate
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from collections import deque
@@ -236,6 +235,7 @@ class WheelBoard:
         self._tx_latency: list[tuple[object, float]] = []
         self._rx_latency: list[tuple[object, float]] = []
         self._corruption_tokens: dict[int, _Corruption] = {}
+        self._jitter_pool: list[float] = []
         self._now_s: float | None = None
         self._reset_firmware(0.0)
         self._down_until_s: float | None = None
@@ -313,7 +313,14 @@ class WheelBoard:
 
     @property
     def stats(self) -> BoardStats:
-        return self._stats
+        c = self._counts
+        return BoardStats(
+            accepted_commands=c[0],
+            rejected_frames=c[1],
+            skipped_commands=c[2],
+            feedback_sent=c[3],
+            status_sent=c[4],
+        )
 
     @property
     def target_radps(self) -> float:
@@ -336,7 +343,7 @@ class WheelBoard:
             encoder_counts=self.motor.encoder_counts(),
             encoder_frozen=self.motor.encoder_frozen,
             down=self._down_until_s is not None,
-            stats=self._stats,
+            stats=self.stats,
         )
 
     # ----------------------------------------------------------------------------------------
@@ -431,7 +438,8 @@ class WheelBoard:
         self._feedback_counter = AliveCounter()
         self._status_counter = AliveCounter()
         self._reject_streak = 0
-        self._stats = BoardStats()
+        # accepted, rejected, skipped, feedback sent, status sent (see BoardStats)
+        self._counts = [0, 0, 0, 0, 0]
         self._origin_s = now_s
         self._feedback_slot = 0
         self._feedback_due_s = now_s + self._draw_jitter()
@@ -447,7 +455,12 @@ class WheelBoard:
             self._latch(flag)
 
     def _draw_jitter(self) -> float:
-        return float(self._rng.uniform(0.0, self._jitter_s)) if self._jitter_s > 0.0 else 0.0
+        if self._jitter_s <= 0.0:
+            return 0.0
+        if not self._jitter_pool:  # drawn in batches: one numpy call per 256 frames
+            self._jitter_pool = self._rng.uniform(0.0, self._jitter_s, 256).tolist()
+            self._jitter_pool.reverse()
+        return self._jitter_pool.pop()
 
     def _advance(self, now_s: float) -> None:
         if self._now_s is None:
@@ -491,13 +504,11 @@ class WheelBoard:
             self._latch(FaultFlags.COMMAND_TIMEOUT)
         if self._feedback_due_s <= t_s + _TIME_EPS_S:
             self._emit(t_s, self._feedback_frame(), "feedback")
-            self._stats = dataclasses.replace(
-                self._stats, feedback_sent=self._stats.feedback_sent + 1
-            )
+            self._counts[3] += 1
             self._schedule_feedback()
         if self._status_due_s <= t_s + _TIME_EPS_S:
             self._emit(t_s, self._status_frame(), "status")
-            self._stats = dataclasses.replace(self._stats, status_sent=self._stats.status_sent + 1)
+            self._counts[4] += 1
             # Absolute schedule: slot k at origin + k * period, never drifting.
             self._status_slot += 1
             self._status_due_s = self._origin_s + self._status_slot * self._fw.status_period_s
@@ -574,7 +585,7 @@ class WheelBoard:
             temperature_c=readings["temperature_c"],
             firmware_major=self._version[0],
             firmware_minor=self._version[1],
-            rejected_frames=self._stats.rejected_frames % 256,
+            rejected_frames=self._counts[1] % 256,
             counter=self._status_counter.next(),
         )
         return Frame(*self._codec.encode(msg))
@@ -590,9 +601,7 @@ class WheelBoard:
             self._target_radps = 0.0
 
     def _reject(self, *, command: bool) -> None:
-        self._stats = dataclasses.replace(
-            self._stats, rejected_frames=self._stats.rejected_frames + 1
-        )
+        self._counts[1] += 1
         if command:
             self._reject_streak += 1
             if self._reject_streak >= BAD_FRAMES_IN_A_ROW:
@@ -631,11 +640,8 @@ class WheelBoard:
             self._reject(command=True)
             return
         self._reject_streak = 0
-        self._stats = dataclasses.replace(
-            self._stats,
-            accepted_commands=self._stats.accepted_commands + 1,
-            skipped_commands=self._stats.skipped_commands + check.skipped,
-        )
+        self._counts[0] += 1
+        self._counts[2] += check.skipped
         if self._state is not BoardState.ARMED:
             return
         self._watchdog_deadline_s = now_s + self._fw.command_timeout_s

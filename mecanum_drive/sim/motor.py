@@ -88,6 +88,7 @@ class Motor:
         "_angle_rad",
         "_encoder_offset",
         "_frozen_count",
+        "_noise_pool",
         "_params",
         "_rng",
         "_velocity_radps",
@@ -102,6 +103,7 @@ class Motor:
         #: Raw edge count that reads as 0 (changed by a reset and by an unfreeze).
         self._encoder_offset = 0
         self._frozen_count: int | None = None
+        self._noise_pool: list[float] = []
 
     @property
     def params(self) -> MotorParams:
@@ -161,8 +163,12 @@ class Motor:
         if self._frozen_count is not None:
             return 0.0
         sigma = self._params.velocity_noise_radps
-        noise = float(self._rng.normal(0.0, sigma)) if sigma > 0.0 else 0.0
-        return self._velocity_radps + noise
+        if sigma <= 0.0:
+            return self._velocity_radps
+        if not self._noise_pool:  # drawn in batches: one numpy call per 256 samples
+            self._noise_pool = self._rng.normal(0.0, sigma, 256).tolist()
+            self._noise_pool.reverse()
+        return self._velocity_radps + self._noise_pool.pop()
 
     def current_a(self) -> float:
         """Motor current, A, positive when driving in the positive direction: Coulomb friction

@@ -1,0 +1,449 @@
+"""The simulated robot: four wheel boards with their motors, the ground truth, fault injection.
+
+Pure and deterministic: time is the explicit ``now_s`` of :meth:`SimulatedRobot.step` and
+:meth:`SimulatedRobot.receive` (non-decreasing, any origin; the first call powers the boards up).
+The same seed and the same calls give the same frames, bit for bit.
+
+Ground truth (docs/sim.md, "Ground truth"): over each interval (at most
+:data:`TRUTH_STEP_S`, and split at every event) each wheel's *ground* speed is the mean of its
+rolling speed times its ground fraction (1 without slip), in the "positive rolls forward" sign
+(``wheel = direction * board``); the least-squares forward kinematics of the configured geometry
+(nominal radius times ``radius_scale``) gives the body twist, and :func:`mecanum_drive.se2.
+integrate` moves the pose exactly on the arc of that twist.  When the wheel speeds keep their
+ratios within an interval (the four motors respond alike) this is exact, whatever the step size.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_proto.codec import Codec, default_codec
+from firmware_proto.messages import BoardState, FaultFlags, wrap_position_counts
+from mecanum_drive.config import RobotConfig
+from mecanum_drive.kinematics import MecanumKinematics
+from mecanum_drive.se2 import Pose2D, Twist, integrate
+from mecanum_drive.sim.board import Frame, WheelBoard
+from mecanum_drive.sim.faults import (
+    AddLatency,
+    CorruptFrames,
+    Fault,
+    FaultRecord,
+    FreezeEncoder,
+    LatchFault,
+    Reboot,
+    SilenceFrames,
+    Slip,
+)
+from mecanum_drive.sim.motor import Motor, MotorParams
+from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
+from mecanum_drive.wheels import WHEEL_ORDER, Wheel
+
+log = logging.getLogger(__name__)
+
+#: Longest interval over which the ground truth takes the wheel speeds as constant, s.
+TRUTH_STEP_S = 0.001
+_CHUNK_MAX_S = TRUTH_STEP_S * (1.0 + 1e-6)
+#: Firmware version the simulated boards report (major = protocol version of the DBC).
+SIM_FIRMWARE_VERSION = (1, 0)
+
+
+@dataclass(frozen=True, slots=True)
+class WheelTruth:
+    """What one wheel and its board really do (wheel sign: positive rolls forward).
+
+    :param speed_radps: rolling speed of the wheel, rad/s.
+    :param ground_speed_radps: the part of it the ground follows, rad/s.
+    :param target_radps: the speed the board drives towards, rad/s.
+    :param angle_rad: true wheel angle since power-up, rad.
+    :param encoder_counts: what the board's encoder reads (board sign, int32 as on the wire).
+    """
+
+    wheel: Wheel
+    node_id: int
+    state: BoardState
+    faults: FaultFlags
+    speed_radps: float
+    ground_speed_radps: float
+    target_radps: float
+    angle_rad: float
+    encoder_counts: int
+    ground_fraction: float
+    encoder_frozen: bool
+    down: bool
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (for JSON)."""
+        return {
+            "node_id": self.node_id,
+            "state": self.state.name,
+            "faults": [f.name for f in FaultFlags if f in self.faults],
+            "speed_radps": self.speed_radps,
+            "ground_speed_radps": self.ground_speed_radps,
+            "target_radps": self.target_radps,
+            "angle_rad": self.angle_rad,
+            "encoder_counts": self.encoder_counts,
+            "ground_fraction": self.ground_fraction,
+            "encoder_frozen": self.encoder_frozen,
+            "down": self.down,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class TruthSample:
+    """The true state of the robot at ``time_s`` (the robot's clock: monotonic seconds when run
+    by :class:`~mecanum_drive.sim.runner.SimRunner`).
+
+    :param pose: pose of ``base_link`` in ``odom`` (the start pose is the origin), m and rad.
+    :param twist: instantaneous body twist over the ground, m/s and rad/s.
+    :param distance_m: path length travelled over the ground, m.
+    """
+
+    time_s: float
+    pose: Pose2D
+    twist: Twist
+    wheels: tuple[WheelTruth, ...]
+    distance_m: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (one line of the truth log)."""
+        return {
+            "t": self.time_s,
+            "pose": {"x": self.pose.x, "y": self.pose.y, "theta": self.pose.theta},
+            "twist": {"vx": self.twist.vx, "vy": self.twist.vy, "wz": self.twist.wz},
+            "distance_m": self.distance_m,
+            "wheels": {w.wheel.value: w.as_dict() for w in self.wheels},
+        }
+
+
+class SimulatedRobot:
+    """Four simulated wheel boards on one bus, with the robot's true motion.
+
+    Frames go in with :meth:`receive` (every board sees every frame and keeps what is addressed to
+    it) and come out of :meth:`step`.  Faults go in with :meth:`inject`, :meth:`schedule` or
+    :meth:`load_scenario`; every one applied (and every end of one) is logged and appended to
+    :attr:`fault_log`.
+
+    :param cfg: the robot configuration (``wheels``, ``geometry``, ``firmware``, ``sim``).
+    :param codec: the firmware_proto codec (default: :func:`firmware_proto.codec.default_codec`).
+    :param seed: seed of every random draw (default: ``sim.seed``).
+    """
+
+    def __init__(
+        self, cfg: RobotConfig, *, codec: Codec | None = None, seed: int | None = None
+    ) -> None:
+        self.cfg = cfg
+        self.codec = codec or default_codec()
+        geo = cfg.geometry
+        self.kinematics = MecanumKinematics.standard(
+            geo.wheel_radius_m,
+            geo.half_wheelbase_m,
+            geo.half_track_m,
+            radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
+        )
+        seeds = np.random.SeedSequence(cfg.sim.seed if seed is None else seed).spawn(
+            2 * len(WHEEL_ORDER)
+        )
+        self._boards: dict[Wheel, WheelBoard] = {}
+        self._direction = np.array([cfg.wheels[w].direction for w in WHEEL_ORDER], dtype=float)
+        for i, (wheel, wcfg) in enumerate(cfg.wheels.items()):
+            motor = Motor(
+                MotorParams.from_config(cfg.sim, wcfg), np.random.default_rng(seeds[2 * i])
+            )
+            self._boards[wheel] = WheelBoard(
+                wcfg.node_id,
+                motor,
+                cfg.firmware,
+                self.codec,
+                np.random.default_rng(seeds[2 * i + 1]),
+                feedback_jitter_s=min(
+                    cfg.sim.feedback_jitter_s, 0.5 * cfg.firmware.feedback_period_s
+                ),
+                max_speed_radps=cfg.sim.max_wheel_speed_radps,
+                firmware_version=SIM_FIRMWARE_VERSION,
+            )
+        self._board_list = [self._boards[w] for w in WHEEL_ORDER]
+        self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
+        self._frozen: dict[Wheel, int] = dict.fromkeys(WHEEL_ORDER, 0)
+        self._fraction = np.ones(len(WHEEL_ORDER))
+        self._pose = Pose2D.origin()
+        self._distance_m = 0.0
+        self._now_s: float | None = None
+        self._start_s = math.nan
+        self._pending_events: list[ScenarioEvent] = []
+        self._outbox: list[Frame] = []
+        self._events: list[tuple[float, int, Callable[[float], None]]] = []
+        self._seq = itertools.count()
+        #: Every fault applied or ended, in time order.
+        self.fault_log: list[FaultRecord] = []
+        #: Frames dropped by ``step(coalesce=True)`` because a newer one with the same id
+        #: went out in the same call.
+        self.superseded_frames = 0
+
+    # ----------------------------------------------------------------------------------------
+    # Time and frames
+    # ----------------------------------------------------------------------------------------
+
+    @property
+    def started(self) -> bool:
+        """True once the boards are powered up (at the first step or receive)."""
+        return self._now_s is not None
+
+    @property
+    def start_s(self) -> float:
+        """When the boards were powered up, s (NaN before)."""
+        return self._start_s
+
+    @property
+    def now_s(self) -> float:
+        """The robot's time, s (the last time stepped to)."""
+        if self._now_s is None:
+            raise RuntimeError("the simulated robot has not started (step or receive first)")
+        return self._now_s
+
+    def start(self, now_s: float) -> None:
+        """Power the boards up at ``now_s`` (done by the first step or receive otherwise)."""
+        if self._now_s is not None:
+            raise RuntimeError("the simulated robot has already started")
+        self._now_s = now_s
+        self._start_s = now_s
+        for board in self._board_list:
+            board.power_up(now_s)
+        for event in self._pending_events:
+            self.schedule(event.fault, now_s + event.at_s)
+        self._pending_events.clear()
+
+    def step(self, now_s: float, *, coalesce: bool = False) -> list[Frame]:
+        """Advance to ``now_s`` and return the frames the boards send by then, in time order.
+
+        :param coalesce: keep only the newest frame of each id (the others are counted in
+            :attr:`superseded_frames`): what a real-time caller that fell behind wants, since a
+            board never sends a burst of stale feedback.  Off (the default), every frame.
+        """
+        self._advance(now_s)
+        out, self._outbox = self._outbox, []
+        if coalesce and len(out) > 1:
+            newest = {frame.arbitration_id: i for i, frame in enumerate(out)}
+            kept = [frame for i, frame in enumerate(out) if newest[frame.arbitration_id] == i]
+            self.superseded_frames += len(out) - len(kept)
+            out = kept
+        return out
+
+    def receive(self, now_s: float, arbitration_id: int, data: bytes) -> None:
+        """A frame on the bus at ``now_s``, for whichever board it addresses."""
+        self._advance(now_s)
+        for board in self._board_list:
+            board.receive(now_s, arbitration_id, data)
+
+    def next_event_s(self) -> float:
+        """The earliest time at which a board or the fault timeline has something to do, s."""
+        soonest = min(board.next_event_s() for board in self._board_list)
+        if self._events:
+            soonest = min(soonest, self._events[0][0])
+        return soonest
+
+    # ----------------------------------------------------------------------------------------
+    # Observation
+    # ----------------------------------------------------------------------------------------
+
+    def board(self, wheel: Wheel) -> WheelBoard:
+        """The board of one wheel (for inspection; drive it through frames)."""
+        return self._boards[wheel]
+
+    @property
+    def pose(self) -> Pose2D:
+        return self._pose
+
+    def ground_speeds(self) -> np.ndarray[tuple[int], np.dtype[np.float64]]:
+        """Instantaneous ground speeds of the wheels, rad/s, in WHEEL_ORDER (wheel sign)."""
+        rolling = np.array([b.motor.velocity_radps for b in self._board_list]) * self._direction
+        result: np.ndarray[tuple[int], np.dtype[np.float64]] = rolling * self._fraction
+        return result
+
+    def truth(self) -> TruthSample:
+        """The true pose, twist and wheel states now."""
+        ground = self.ground_speeds()
+        vx, vy, wz = self.kinematics.forward_array(ground)
+        wheels = []
+        for i, wheel in enumerate(WHEEL_ORDER):
+            board = self._board_list[i]
+            sign = float(self._direction[i])
+            wheels.append(
+                WheelTruth(
+                    wheel=wheel,
+                    node_id=board.node_id,
+                    state=board.state,
+                    faults=board.faults,
+                    speed_radps=sign * board.motor.velocity_radps,
+                    ground_speed_radps=float(ground[i]),
+                    target_radps=sign * board.target_radps,
+                    angle_rad=sign * board.motor.angle_rad,
+                    encoder_counts=wrap_position_counts(board.motor.encoder_counts()),
+                    ground_fraction=float(self._fraction[i]),
+                    encoder_frozen=board.motor.encoder_frozen,
+                    down=board.is_down,
+                )
+            )
+        return TruthSample(
+            time_s=self._now_s if self._now_s is not None else math.nan,
+            pose=self._pose,
+            twist=Twist(float(vx), float(vy), float(wz)),
+            wheels=tuple(wheels),
+            distance_m=self._distance_m,
+        )
+
+    # ----------------------------------------------------------------------------------------
+    # Fault injection
+    # ----------------------------------------------------------------------------------------
+
+    def inject(self, fault: Fault) -> None:
+        """Apply a fault now (at the robot's present time)."""
+        self._apply(fault, self.now_s)
+
+    def schedule(self, fault: Fault, at_s: float) -> None:
+        """Apply a fault at time ``at_s`` (the robot's clock; now if already past)."""
+        self._push(at_s, lambda t: self._apply(fault, t))
+
+    def load_scenario(self, scenario: Scenario, start_s: float | None = None) -> None:
+        """Schedule every event of a scenario ``at_s`` after ``start_s`` (default: the robot's
+        start time; before the start, the time the first step or receive will define)."""
+        if start_s is None and self._now_s is None:
+            self._pending_events.extend(scenario.events)
+            return
+        base = self._start_s if start_s is None else start_s
+        for event in scenario.events:
+            self.schedule(event.fault, base + event.at_s)
+
+    # ----------------------------------------------------------------------------------------
+    # Internals
+    # ----------------------------------------------------------------------------------------
+
+    def _push(self, at_s: float, action: Callable[[float], None]) -> None:
+        heapq.heappush(self._events, (at_s, next(self._seq), action))
+
+    def _advance(self, now_s: float) -> None:
+        if self._now_s is None:
+            self.start(now_s)
+        assert self._now_s is not None
+        if now_s < self._now_s:
+            raise ValueError(f"time went back from {self._now_s} to {now_s}")
+        while True:
+            self._run_due_events()
+            if self._now_s >= now_s:
+                return
+            # (A hair of tolerance: k * 1 ms steps must not split into 1 ms + 1e-19 s.)
+            t_next = now_s if now_s - self._now_s <= _CHUNK_MAX_S else self._now_s + TRUTH_STEP_S
+            if self._events:
+                t_next = min(t_next, max(self._events[0][0], self._now_s))
+            self._move_to(t_next)
+
+    def _run_due_events(self) -> None:
+        assert self._now_s is not None
+        while self._events and self._events[0][0] <= self._now_s:
+            _, _, action = heapq.heappop(self._events)
+            action(self._now_s)
+
+    def _move_to(self, t_s: float) -> None:
+        """Every board to ``t_s``; the ground truth over the interval."""
+        assert self._now_s is not None
+        dt = t_s - self._now_s
+        before = [b.motor.angle_rad for b in self._board_list]
+        for board in self._board_list:
+            self._outbox.extend(board.step(t_s))
+        if dt > 0.0:
+            travelled = np.array(
+                [b.motor.angle_rad - a for b, a in zip(self._board_list, before, strict=True)]
+            )
+            ground = travelled * self._direction * self._fraction / dt
+            vx, vy, wz = self.kinematics.forward_array(ground)
+            twist = Twist(float(vx), float(vy), float(wz))
+            self._pose = integrate(self._pose, twist, dt)
+            self._distance_m += math.hypot(twist.vx, twist.vy) * dt
+        self._now_s = t_s
+
+    def _record(self, time_s: float, event: str, fault: Fault) -> None:
+        record = FaultRecord(time_s, "start" if event == "start" else "end", fault)
+        self.fault_log.append(record)
+        log.info("sim fault: %s", record.describe())
+
+    def _apply(self, fault: Fault, now_s: float) -> None:
+        board = self._boards[fault.wheel]
+        self._record(now_s, "start", fault)
+        token = object()
+        end: Callable[[], None] | None = None
+        if isinstance(fault, SilenceFrames):
+            board.silence(token, fault.frames)
+            end = lambda: board.unsilence(token)  # noqa: E731
+        elif isinstance(fault, LatchFault):
+            flag = FaultFlags[fault.flag.upper()]
+            if fault.duration_s is None:
+                board.latch_fault(flag)
+            else:
+                board.add_fault_cause(flag)
+                end = lambda: board.remove_fault_cause(flag)  # noqa: E731
+        elif isinstance(fault, FreezeEncoder):
+            self._freeze(fault.wheel, +1)
+            end = lambda: self._freeze(fault.wheel, -1)  # noqa: E731
+        elif isinstance(fault, Slip):
+            self._slips[fault.wheel].append((token, fault.ground_fraction))
+            self._update_fraction(fault.wheel)
+            end = lambda: self._unslip(fault.wheel, token)  # noqa: E731
+        elif isinstance(fault, CorruptFrames):
+            ended = [False]
+
+            def exhausted(t_s: float) -> None:
+                ended[0] = True
+                self._record(t_s, "end", fault)
+
+            board.corrupt(token, fault.corruption, fault.frames, fault.count, exhausted)
+
+            def end_corruption() -> None:
+                if not ended[0]:
+                    board.uncorrupt(token)
+                    ended[0] = True
+                    self._record(self.now_s, "end", fault)
+
+            if fault.duration_s is not None:
+                self._push(now_s + fault.duration_s, lambda _t: end_corruption())
+            return
+        elif isinstance(fault, AddLatency):
+            rx = fault.direction in ("rx", "both")
+            tx = fault.direction in ("tx", "both")
+            board.add_latency(token, fault.latency_s, rx=rx, tx=tx)
+            end = lambda: board.remove_latency(token)  # noqa: E731
+        elif isinstance(fault, Reboot):
+            board.reboot(fault.downtime_s)
+            return
+        duration = getattr(fault, "duration_s", None)
+        if end is not None and duration is not None:
+            finish = end
+
+            def end_fault(t_s: float) -> None:
+                finish()
+                self._record(t_s, "end", fault)
+
+            self._push(now_s + duration, end_fault)
+
+    def _freeze(self, wheel: Wheel, delta: int) -> None:
+        self._frozen[wheel] += delta
+        motor = self._boards[wheel].motor
+        if self._frozen[wheel] > 0:
+            motor.freeze_encoder()
+        else:
+            motor.unfreeze_encoder()
+
+    def _unslip(self, wheel: Wheel, token: object) -> None:
+        self._slips[wheel] = [(t, f) for t, f in self._slips[wheel] if t is not token]
+        self._update_fraction(wheel)
+
+    def _update_fraction(self, wheel: Wheel) -> None:
+        # Overlapping slips: the worst one wins.
+        fraction = min((f for _, f in self._slips[wheel]), default=1.0)
+        self._fraction[WHEEL_ORDER.index(wheel)] = fraction
