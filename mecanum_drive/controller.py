@@ -11,8 +11,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from firmware_proto.counter import AliveCounter
 from firmware_proto.messages import (
     BoardAction,
@@ -25,7 +23,7 @@ from firmware_proto.messages import (
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.drive_state import BoardView, DriveState, DriveStateMachine, Request, StateOutput
 from mecanum_drive.errors import SetpointError
-from mecanum_drive.kinematics import desaturate, kinematics_from_config
+from mecanum_drive.kinematics import desaturate_values, kinematics_from_config
 from mecanum_drive.limiter import TwistLimiter
 from mecanum_drive.se2 import Twist
 from mecanum_drive.setpoint import CommandWatchdog, SetpointValidator
@@ -134,8 +132,8 @@ class DriveController:
         self._was_timed_out = timed_out
         if out.drive:
             limited = self._limiter.step(target, dt_s)
-            wheels, factor = desaturate(
-                self._kin.inverse_array(limited.vx, limited.vy, limited.wz),
+            wheels, factor = desaturate_values(
+                self._kin.inverse_values(limited.vx, limited.vy, limited.wz),
                 self._cfg.control.max_wheel_speed_radps,
             )
             commanded = Twist(limited.vx * factor, limited.vy * factor, limited.wz * factor)
@@ -145,10 +143,10 @@ class DriveController:
             self._limiter.reset()
             if out.entered:
                 self._watchdog.clear()
-            wheels, factor = np.zeros(len(WHEEL_ORDER)), 1.0
+            wheels, factor = [0.0] * len(WHEEL_ORDER), 1.0
             commanded = Twist.zero()
             mode = CommandMode.HOLD
-        messages: list[Message] = self._wheel_commands(wheels.tolist(), mode)
+        messages: list[Message] = self._wheel_commands(wheels, mode)
         if out.send_estop:
             messages.insert(0, EStop(counter=self._estop_counter.next()))
         messages.extend(
@@ -160,7 +158,7 @@ class DriveController:
             state=out,
             target=target,
             commanded=commanded,
-            wheel_speeds=WheelSpeeds.from_array(wheels),
+            wheel_speeds=WheelSpeeds(*wheels),
             timed_out=timed_out,
             desaturation=factor,
         )

@@ -106,6 +106,11 @@ class DriveHardware(Protocol):
         ...
 
 
+_ARMED_BIT = int(FeedbackFlags.ARMED)
+_FAULT_BIT = int(FeedbackFlags.FAULT)
+_NO_FAULTS = FaultFlags(0)
+
+
 def board_views(snapshot: RxSnapshot, now_s: float) -> list[BoardView]:
     """What the host knows of each board at ``now_s``, in :data:`WHEEL_ORDER`.
 
@@ -117,18 +122,18 @@ def board_views(snapshot: RxSnapshot, now_s: float) -> list[BoardView]:
         st = snapshot.status.get(wheel)
         status = st.status if st is not None else None
         if fb is not None and (st is None or fb.stamp_s >= st.stamp_s):
-            armed = FeedbackFlags.ARMED in fb.flags
+            armed = bool(int(fb.flags) & _ARMED_BIT)
         else:
-            armed = status is not None and status.state == BoardState.ARMED
+            armed = status is not None and status.state is BoardState.ARMED
         views.append(
             BoardView(
                 wheel=wheel,
                 status_age_s=None if st is None else now_s - st.stamp_s,
                 feedback_age_s=None if fb is None else now_s - fb.stamp_s,
                 state=None if status is None else status.state,
-                faults=FaultFlags(0) if status is None else status.faults,
+                faults=_NO_FAULTS if status is None else status.faults,
                 armed=armed,
-                feedback_fault=fb is not None and FeedbackFlags.FAULT in fb.flags,
+                feedback_fault=fb is not None and bool(int(fb.flags) & _FAULT_BIT),
             )
         )
     return views

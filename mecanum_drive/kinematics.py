@@ -213,18 +213,31 @@ def desaturate(speeds_radps: FloatArray, max_speed_radps: float) -> tuple[FloatA
 
     :raises KinematicsError: non-finite speeds or a non-positive limit.
     """
+    scaled, factor = desaturate_values(
+        np.asarray(speeds_radps, dtype=np.float64).tolist(), max_speed_radps
+    )
+    return np.array(scaled, dtype=np.float64), factor
+
+
+def desaturate_values(
+    speeds_radps: Sequence[float], max_speed_radps: float
+) -> tuple[list[float], float]:
+    """:func:`desaturate` on plain floats (the control loop's path: no numpy overhead for four
+    values)."""
     if not (math.isfinite(max_speed_radps) and max_speed_radps > 0.0):
         raise KinematicsError(f"max_speed_radps must be finite and > 0, got {max_speed_radps!r}")
-    if not np.all(np.isfinite(speeds_radps)):
-        raise KinematicsError("wheel speeds must be finite to desaturate")
-    peak = float(np.max(np.abs(speeds_radps))) if speeds_radps.size else 0.0
+    peak = 0.0
+    for value in speeds_radps:
+        if not math.isfinite(value):
+            raise KinematicsError("wheel speeds must be finite to desaturate")
+        peak = max(peak, abs(value))
     if peak <= max_speed_radps:
-        return speeds_radps.copy(), 1.0
+        return list(speeds_radps), 1.0
     factor = max_speed_radps / peak
-    scaled = speeds_radps * factor
     # Rounding must never leave a wheel a hair above its limit.
-    np.clip(scaled, -max_speed_radps, max_speed_radps, out=scaled)
-    return scaled, factor
+    return [
+        max(-max_speed_radps, min(max_speed_radps, value * factor)) for value in speeds_radps
+    ], factor
 
 
 class MecanumKinematics:
@@ -236,7 +249,7 @@ class MecanumKinematics:
     that is :data:`WHEEL_ORDER`.
     """
 
-    __slots__ = ("_fwd", "_jac", "_names", "_proj")
+    __slots__ = ("_fwd", "_jac", "_names", "_proj", "_rows")
 
     def __init__(self, jacobian: FloatArray, names: Sequence[str]) -> None:
         jac = np.array(jacobian, dtype=np.float64)
@@ -250,6 +263,9 @@ class MecanumKinematics:
         self._proj = np.eye(jac.shape[0]) - jac @ self._fwd
         self._proj.setflags(write=False)
         self._names = tuple(names)
+        self._rows: tuple[tuple[float, float, float], ...] = tuple(
+            (float(r[0]), float(r[1]), float(r[2])) for r in jac.tolist()
+        )
 
     @classmethod
     def standard(
@@ -297,6 +313,10 @@ class MecanumKinematics:
     def forward_matrix(self) -> FloatArray:
         """T+ (3 x N, read-only): (vx, vy, wz) = T+ @ wheel speeds, least squares."""
         return self._fwd
+
+    def inverse_values(self, vx: float, vy: float, wz: float) -> list[float]:
+        """:meth:`inverse_array` on plain floats (the control loop's path)."""
+        return [a * vx + b * vy + c * wz for a, b, c in self._rows]
 
     def inverse_array(self, vx: float, vy: float, wz: float) -> FloatArray:
         """Wheel speeds in rad/s (array order) for a body twist (m/s, m/s, rad/s)."""

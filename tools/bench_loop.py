@@ -7,8 +7,9 @@ bus (four WheelCommand frames out and four WheelFeedback frames in per cycle):
 * **ours**: :class:`mecanum_drive.control_loop.DriveLoop` (absolute deadlines, the full cycle:
   board views, state machine, watchdog, limiter, inverse kinematics, desaturation, codec, send),
   armed and driving a changing twist; receiving on its own thread.
-* **naive**: a loop that sleeps one period and sends four frames packed with ``struct``
-  (no state machine, no limiter), as a quick script would.
+* **naive**: a loop that sleeps one period and sends four zero-speed WheelCommand frames packed
+  by hand with ``struct`` (plus the CRC, so the boards accept them; no state machine, no
+  limiter, no kinematics), as a quick script would.
 
 Reported: achieved rate, wake-up lateness against the ideal schedule (p50/p99/p99.9/max), missed
 cycles per 10,000 (cycles the ideal schedule had that the loop did not run), and CPU time per
@@ -34,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_proto.crc import frame_crc
 from mecanum_drive.can_hardware import CanDriveHardware
 from mecanum_drive.config import CanConfig, RobotConfig, load_config
 from mecanum_drive.control_loop import DriveLoop
@@ -93,8 +95,8 @@ def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
     if loop.state is not DriveState.ACTIVE:
         loop.stop()
         raise SystemExit(f"drive did not arm: {loop.health().reason}")
-    loop_thread = loop._thread  # noqa: SLF001 - the benchmark needs the thread's CPU clock
-    rx_thread = hw._thread  # noqa: SLF001
+    loop_thread = loop._thread  # the benchmark needs the threads' CPU clocks
+    rx_thread = hw._thread
     assert loop_thread is not None
     start = clock()
     wake.clear()
@@ -131,20 +133,22 @@ def run_naive(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
 
     bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, receive_own_messages=False)
     period = 1.0 / cfg.control.loop_hz
-    pack = struct.Struct("<hBB").pack
+    # WheelCommand by hand: CRC, counter | mode << 4, int16 speed (0.001 rad/s), little-endian.
+    pack = struct.Struct("<BBh").pack
     wake: list[float] = []
     stop = threading.Event()
 
     def naive() -> None:
+        counter = 0
         while not stop.is_set():
             time.sleep(period)
             wake.append(time.monotonic())
             for node in range(4):
-                bus.send(
-                    can.Message(
-                        arbitration_id=0x20 + node, data=pack(0, 1, 0), is_extended_id=False
-                    )
-                )
+                frame_id = 0x20 + node
+                body = pack(0, counter, 0)
+                data = bytes([frame_crc(frame_id, body)]) + body[1:]
+                bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            counter = (counter + 1) & 0xF
 
     def drain() -> None:  # receive the feedback too, as any host must
         while not stop.is_set():
