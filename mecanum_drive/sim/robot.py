@@ -346,9 +346,14 @@ class SimulatedRobot:
 
     def _run_due_events(self) -> None:
         assert self._now_s is not None
+        if not self._events or self._events[0][0] > self._now_s:
+            return
         while self._events and self._events[0][0] <= self._now_s:
             _, _, action = heapq.heappop(self._events)
             action(self._now_s)
+        # What a fault made due at once (a reboot's first frames) leaves now, not a step later.
+        for board in self._board_list:
+            self._outbox.extend(board.step(self._now_s))
 
     def _move_to(self, t_s: float) -> None:
         """Every board to ``t_s``; the ground truth over the interval."""
