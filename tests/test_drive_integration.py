@@ -255,3 +255,59 @@ def test_shutdown_sends_zero_then_disarm(robot_config: RobotConfig) -> None:
     finally:
         sim.stop()
         sniffer.shutdown()
+
+
+COURSE = (  # (duration s, twist): straight runs, strafes, rotations, diagonals, arcs
+    (3.0, Twist(0.4, 0.0, 0.0)),
+    (2.5, Twist(0.0, 0.3, 0.0)),
+    (2.5, Twist(0.0, 0.0, 0.8)),
+    (2.5, Twist(0.3, -0.3, 0.0)),
+    (3.0, Twist(0.3, 0.0, 0.6)),
+    (3.0, Twist(0.3, 0.0, -0.6)),
+    (2.0, Twist(-0.3, 0.1, 0.0)),
+    (1.5, Twist(0.0, 0.0, 0.0)),
+)
+
+
+@pytest.mark.slow
+def test_odometry_in_the_loop_meets_the_clean_course_target(robot_config: RobotConfig) -> None:
+    """Issue 6's clean-course target, through the real loop and simulated firmware: final
+    position error below 0.5 % of the path length, heading error below 0.5 degrees."""
+    from mecanum_drive.daemon.odometry_feed import OdometryFeed
+    from mecanum_drive.odometry import Odometry
+
+    channel = f"drive-it-{next(_channels)}"
+    cfg = robot_config.replace(can=CanConfig("virtual", channel, 500_000))
+    sim = SimRunner.open(
+        SimulatedRobot(cfg), interface="virtual", channel=channel, receive_own_messages=False
+    )
+    sim.start()
+    feed = OdometryFeed(Odometry.from_config(cfg))
+    loop = DriveLoop(cfg, CanDriveHardware.open(cfg), observers=(feed,), realtime=False)
+    loop.start()
+    try:
+        loop.request(Request.ARM)
+        assert wait_for(lambda: loop.state is DriveState.ACTIVE, 2.0), loop.health().reason
+        for duration_s, twist in COURSE:
+            end = time.monotonic() + duration_s
+            while time.monotonic() < end:
+                loop.set_twist(twist)
+                time.sleep(0.05)
+        assert wait_for(lambda: abs(sim.truth().twist.vx) + abs(sim.truth().twist.wz) < 1e-3, 3.0)
+        time.sleep(0.3)
+        truth = sim.truth()
+        odom = feed.snapshot()
+        assert loop.state is DriveState.ACTIVE, loop.health().reason
+    finally:
+        loop.stop()
+        sim.stop()
+    path_m = truth.distance_m
+    assert path_m > 3.0
+    error_m = math.hypot(odom.pose.x - truth.pose.x, odom.pose.y - truth.pose.y)
+    heading_deg = math.degrees(abs(math.remainder(odom.pose.theta - truth.pose.theta, math.tau)))
+    print(
+        f"path {path_m:.2f} m, position error {error_m * 100:.2f} cm "
+        f"({100 * error_m / path_m:.3f} %), heading error {heading_deg:.3f} deg"
+    )
+    assert error_m / path_m < 0.005
+    assert heading_deg < 0.5
