@@ -103,6 +103,18 @@ jog:
   status_hz: 10.0             # screen refresh
   disarm_on_exit: true        # disarm after commanding zero when the jog exits
 
+# The daemon, mecanum-drive run (docs/api.md): a local Unix domain socket only, no network
+# listener.  `--socket PATH` on the command line overrides socket_path.
+daemon:
+  socket_path: /run/mecanum-drive/drive.sock  # AF_UNIX SOCK_SEQPACKET; absolute, <= 107 bytes
+  socket_mode: "0660"         # octal file mode, quoted; who may command the robot
+  socket_group: null          # group owning the socket (e.g. robot); null: the daemon's group
+  telemetry_hz: 20.0          # highest and default subscription rate (<= 200)
+  max_clients: 16             # connected clients at most
+  client_rate_hz: 500.0       # requests/s per client (token bucket); excess dropped and counted
+  client_burst: 100           # requests a client may burst above client_rate_hz
+  notify_status_period_s: 1.0 # STATUS= to systemd this often (Type=notify)
+
 # The simulated wheel firmware (mecanum-drive sim, run --simulate).
 sim:
   motor_time_constant_s: 0.03

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -311,6 +312,36 @@ class JogConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """The daemon, ``mecanum-drive run``: its local command and telemetry socket (docs/api.md).
+
+    There is no network listener: the API is a Unix domain socket only.
+    """
+
+    #: Path of the AF_UNIX SOCK_SEQPACKET socket (``--socket`` overrides it).
+    socket_path: str = "/run/mecanum-drive/drive.sock"
+    #: File mode of the socket, an octal string (quote it in YAML: "0660").
+    socket_mode: str = "0660"
+    #: Group that owns the socket (None: the daemon's own group).
+    socket_group: str | None = None
+    #: Highest (and default) rate of a telemetry subscription.
+    telemetry_hz: float = bounded(20.0, gt=0.0, le=200.0)
+    #: Connected clients at most; one more is refused.
+    max_clients: int = bounded(16, ge=1, le=256)
+    #: Requests per second one client may send (token bucket); the rest are dropped, counted.
+    client_rate_hz: float = bounded(500.0, gt=0.0, le=100_000.0)
+    #: Requests one client may send in a burst above ``client_rate_hz``.
+    client_burst: int = bounded(100, ge=1, le=100_000)
+    #: Seconds between two STATUS= notifications to systemd.
+    notify_status_period_s: float = bounded(1.0, gt=0.0, le=60.0)
+
+    @property
+    def socket_mode_bits(self) -> int:
+        """``socket_mode`` as permission bits (validated at load)."""
+        return int(self.socket_mode, 8)
+
+
+@dataclass(frozen=True, slots=True)
 class RobotConfig:
     """The whole robot configuration."""
 
@@ -324,6 +355,7 @@ class RobotConfig:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     jog: JogConfig = field(default_factory=JogConfig)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
     robot_name: str = "mecanum"
 
     def to_dict(self) -> dict[str, Any]:
@@ -599,6 +631,38 @@ def _rule_bus_load(cfg: RobotConfig, fail: Callable[[str, str], None]) -> None:
 
 
 _RULES.append(_rule_bus_load)
+
+#: Longest AF_UNIX socket path (sun_path is 108 bytes with the terminating NUL).
+MAX_SOCKET_PATH_BYTES = 107
+
+
+def _rule_daemon(cfg: RobotConfig, fail: Callable[[str, str], None]) -> None:
+    daemon = cfg.daemon
+    mode = daemon.socket_mode
+    if not (1 <= len(mode) <= 4 and all(c in "01234567" for c in mode)) or int(mode, 8) > 0o777:
+        fail(
+            "daemon.socket_mode",
+            f"got {mode!r}, expected an octal file mode from '0000' to '0777' as a quoted "
+            "string, e.g. '0660'",
+        )
+    elif int(mode, 8) & 0o600 != 0o600:
+        fail(
+            "daemon.socket_mode",
+            f"got {mode!r}, expected the owner to keep read and write (0600 at least): the "
+            "daemon's own user must be able to connect",
+        )
+    path = daemon.socket_path
+    if not path.startswith("/"):
+        fail("daemon.socket_path", f"got {path!r}, expected an absolute path")
+    elif len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
+        fail(
+            "daemon.socket_path",
+            f"got a path of {len(os.fsencode(path))} bytes, expected at most "
+            f"{MAX_SOCKET_PATH_BYTES} (the AF_UNIX limit)",
+        )
+
+
+_RULES.append(_rule_daemon)
 
 
 def parse_config(data: object, source: str = "configuration") -> RobotConfig:
