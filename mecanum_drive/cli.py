@@ -30,6 +30,8 @@ EXIT_INTERRUPTED = 130
 COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.commands.config_cmd",
     "mecanum_drive.commands.kinematics_cmd",
+    "mecanum_drive.commands.run_cmd",
+    "mecanum_drive.commands.replay_cmd",
     "mecanum_drive.commands.monitor_cmd",
 )
 

@@ -1,0 +1,413 @@
+"""The daemon's lifecycle, uvicorn-style: :meth:`Daemon.startup`, :meth:`Daemon.main_loop`,
+:meth:`Daemon.shutdown`, and signal handling that sets a flag and restores the old handlers.
+
+Start-up order (each step needs the one before; each is undone in reverse by ``shutdown``):
+
+1. the socket is bound (a bad ``daemon:`` section fails here, before the bus is touched);
+2. with ``simulate``, the simulated firmware on python-can's ``virtual`` bus (a channel name
+   unique to this process), in this process;
+3. the traffic recorder (``--record``);
+4. the bus and :class:`~mecanum_drive.can_hardware.CanDriveHardware` (kernel id filters);
+5. the odometry (:class:`~mecanum_drive.daemon.odometry_feed.OdometryFeed`, a cycle observer)
+   and the control loop, until it runs cycles;
+6. the socket server's thread; then ``READY=1`` to systemd.
+
+The main thread then supervises: it pets the systemd watchdog at half ``WATCHDOG_USEC`` only
+while control cycles advance, sends ``STATUS=`` periodically, and turns a dead server or
+simulator thread, or a control loop that stopped cycling, into a runtime fault.  SIGTERM and
+SIGINT end the main loop; shutdown always runs: ``STOPPING=1``, the server closes, the loop's
+safe shutdown (zero commands, DISARM, bus closed), the recorder flushes, the simulator stops.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Any
+
+from mecanum_drive import __version__
+from mecanum_drive.config import RobotConfig
+from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
+from mecanum_drive.daemon.odometry_feed import OdometryFeed, odometry_to_dict
+from mecanum_drive.daemon.protocol import Command, Topic
+from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
+from mecanum_drive.drive_state import Request
+from mecanum_drive.errors import DriveError
+from mecanum_drive.se2 import Pose2D, Twist, wrap_angle
+
+if TYPE_CHECKING:
+    from mecanum_drive.can_hardware import CanDriveHardware
+    from mecanum_drive.control_loop import DriveLoop
+    from mecanum_drive.recording import TrafficRecorder
+    from mecanum_drive.sim.runner import SimRunner
+
+log = logging.getLogger(__name__)
+
+#: The GIL switch interval while the daemon runs, s: a busy thread (the socket server under a
+#: flood, a JSON encode) hands the GIL to the control thread within this (Python's default, 5
+#: ms, is half a control period at 100 Hz).
+SWITCH_INTERVAL_S = 0.0005
+#: The control loop must have run a cycle within this after start, s.
+LOOP_START_TIMEOUT_S = 5.0
+#: A loop whose cycle counter has not moved for this long is a runtime fault, s.
+LOOP_STALL_S = 2.0
+#: Longest sleep of the supervising main loop, s.
+SUPERVISE_PERIOD_S = 0.1
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonSettings:
+    """Everything the daemon is started with.
+
+    :param cfg: the validated configuration (command-line overrides applied).
+    :param simulate: run the simulated firmware in this process.
+    :param record: write every CAN frame to this file (``.log``, ``.asc``, ``.blf``).
+    :param socket_path: overrides ``daemon.socket_path``.
+    :param simulate_on_configured_bus: simulate on ``cfg.can`` (e.g. vcan0) instead of a
+        ``virtual`` channel of this process.
+    """
+
+    cfg: RobotConfig
+    simulate: bool = False
+    record: Path | None = None
+    socket_path: str | None = None
+    simulate_on_configured_bus: bool = False
+
+
+def simulation_channel() -> str:
+    """A python-can ``virtual`` channel name unique to this process."""
+    return f"mecanum-sim-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+class DaemonBackend:
+    """What the socket server may do to the drive (:class:`~mecanum_drive.daemon.server.
+    DriveBackend`), over the running loop, odometry and simulator."""
+
+    def __init__(
+        self,
+        cfg: RobotConfig,
+        loop: DriveLoop,
+        odometry: OdometryFeed,
+        sim: SimRunner | None,
+    ) -> None:
+        self._cfg = cfg
+        self._loop = loop
+        self._odometry = odometry
+        self._sim = sim
+        topics = {Topic.HEALTH, Topic.ODOMETRY}
+        if sim is not None:
+            topics.add(Topic.TRUTH)
+        self._topics = frozenset(topics)
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "server": f"mecanum-drive {__version__}",
+            "robot_name": self._cfg.robot_name,
+            "simulate": self._sim is not None,
+            "loop_hz": self._cfg.control.loop_hz,
+            "cmd_timeout_s": self._cfg.control.cmd_timeout_s,
+            "frame_id": self._cfg.odometry.frame_id,
+            "child_frame_id": self._cfg.odometry.child_frame_id,
+        }
+
+    def set_twist(self, vx: float, vy: float, wz: float) -> dict[str, Any]:
+        used = self._loop.set_twist(Twist(vx, vy, wz))
+        return {
+            "vx": used.vx,
+            "vy": used.vy,
+            "wz": used.wz,
+            "clamped": (used.vx, used.vy, used.wz) != (vx, vy, wz),
+        }
+
+    def command(self, command: Command) -> dict[str, Any]:
+        self._loop.request(Request(command.value))
+        return {"queued": command.value, "state": self._loop.state.value}
+
+    def reset_odometry(self, x: float, y: float, theta: float) -> dict[str, Any]:
+        pose = Pose2D(x, y, wrap_angle(theta))
+        self._odometry.request_reset(pose)
+        return {"pose": {"x": pose.x, "y": pose.y, "theta": pose.theta}}
+
+    def topics(self) -> frozenset[Topic]:
+        return self._topics
+
+    def topic(self, topic: Topic) -> dict[str, Any]:
+        if topic is Topic.ODOMETRY:
+            return odometry_to_dict(self._odometry.snapshot())
+        if topic is Topic.TRUTH:
+            return self._truth(full=True)
+        data = self._loop.health().to_dict()
+        data["simulate"] = self._sim is not None
+        if self._sim is not None:
+            data["truth"] = self._truth(full=False)
+        return data
+
+    def _truth(self, *, full: bool) -> dict[str, Any]:
+        if self._sim is None:  # not offered: the server refuses the topic before this
+            return {}
+        sample = self._sim.truth()
+        data: dict[str, Any] = {
+            "stamp_s": sample.time_s,
+            "pose": {"x": sample.pose.x, "y": sample.pose.y, "theta": sample.pose.theta},
+            "twist": {"vx": sample.twist.vx, "vy": sample.twist.vy, "wz": sample.twist.wz},
+            "distance_m": sample.distance_m,
+        }
+        if full:
+            data["wheels"] = {w.wheel.value: w.as_dict() for w in sample.wheels}
+        return data
+
+
+class Daemon:
+    """``mecanum-drive run`` (see the module docstring).
+
+    :param notifier: systemd notifications (default: from ``$NOTIFY_SOCKET``).
+    """
+
+    def __init__(
+        self, settings: DaemonSettings, *, notifier: SystemdNotifier | None = None
+    ) -> None:
+        cfg = settings.cfg
+        self.simulate = settings.simulate
+        if settings.simulate and not settings.simulate_on_configured_bus:
+            # The embedded default: no hardware, python-can's in-process bus.
+            cfg = cfg.replace(
+                can=dataclasses.replace(cfg.can, interface="virtual", channel=simulation_channel())
+            )
+        self.cfg = cfg
+        self.settings = settings
+        self.notifier = notifier if notifier is not None else SystemdNotifier()
+        self.should_exit = threading.Event()
+        self.signals_received: list[int] = []
+        self.sim: SimRunner | None = None
+        self.recorder: TrafficRecorder | None = None
+        self.hardware: CanDriveHardware | None = None
+        self.odometry: OdometryFeed | None = None
+        self.loop: DriveLoop | None = None
+        self.server: DriveServer | None = None
+        self._bound: BoundSocket | None = None
+        self._switch_interval: float | None = None
+
+    # -- uvicorn-style lifecycle -----------------------------------------------------------------
+
+    def run(self) -> int:
+        """Start, serve until a signal, shut down safely; return the exit status (0).
+
+        :raises ConfigError: a bad configuration found at start (exit 78).
+        :raises DriveError: a runtime fault (exit 1), after the safe shutdown.
+        """
+        with self.capture_signals():
+            try:
+                self.startup()
+                if not self.should_exit.is_set():
+                    self.main_loop()
+            finally:
+                self.shutdown()
+        return 0
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        """SIGINT/SIGTERM set :attr:`should_exit`; the previous handlers come back afterwards."""
+        if threading.current_thread() is not threading.main_thread():
+            yield  # signals can only be handled in the main thread
+            return
+        original = {sig: signal.signal(sig, self.handle_exit) for sig in HANDLED_SIGNALS}
+        try:
+            yield
+        finally:
+            for sig, handler in original.items():
+                signal.signal(sig, handler)
+
+    def handle_exit(self, signum: int, frame: FrameType | None) -> None:
+        """Signal handler: ask the main loop to stop (safe shutdown follows)."""
+        del frame
+        self.signals_received.append(signum)
+        self.should_exit.set()
+
+    def startup(self) -> None:
+        """Bring everything up, in the order of the module docstring."""
+        from mecanum_drive.can_hardware import CanDriveHardware
+        from mecanum_drive.control_loop import DriveLoop
+        from mecanum_drive.odometry import Odometry
+
+        cfg = self.cfg
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        log.info(
+            "starting mecanum-drive %s: robot %r, bus %s:%s%s",
+            __version__,
+            cfg.robot_name,
+            cfg.can.interface,
+            cfg.can.channel,
+            " (simulated firmware)" if self.simulate else "",
+        )
+        # 1. The socket first: a bad daemon section must not touch the bus.
+        bound = bind_socket(self.settings.socket_path or cfg.daemon.socket_path, cfg.daemon)
+        self._bound = bound
+        # 2. The simulated firmware.
+        if self.simulate:
+            self.sim = self._start_simulator()
+        # 3. The recorder.
+        if self.settings.record is not None:
+            from mecanum_drive.recording import TrafficRecorder
+
+            self.recorder = TrafficRecorder(self.settings.record, channel=cfg.can.channel)
+            log.info("recording CAN traffic to %s", self.settings.record)
+        # 4. Bus and hardware port.
+        self.hardware = CanDriveHardware.open(cfg, on_frame=self.recorder)
+        # 5. Odometry and control loop.
+        self.odometry = OdometryFeed(Odometry.from_config(cfg))
+        self.loop = DriveLoop(cfg, self.hardware, observers=(self.odometry,))
+        self.loop.start()
+        self._wait_for_cycles()
+        # 6. Clients.
+        backend = DaemonBackend(cfg, self.loop, self.odometry, self.sim)
+        self.server = DriveServer(backend, cfg.daemon, bound=bound)
+        self._bound = None
+        self.server.start()
+        self.notifier.ready(self._status_text())
+        log.info(
+            "ready: socket %s, control loop at %g Hz%s",
+            self.server.path,
+            cfg.control.loop_hz,
+            ", systemd notified" if self.notifier.enabled else "",
+        )
+
+    def _start_simulator(self) -> SimRunner:
+        from mecanum_drive.sim.robot import SimulatedRobot
+        from mecanum_drive.sim.runner import SimRunner
+
+        can_cfg = self.cfg.can
+        kwargs: dict[str, Any] = {}
+        if can_cfg.interface not in ("socketcan", "virtual"):
+            kwargs["bitrate"] = can_cfg.bitrate
+        runner = SimRunner.open(
+            SimulatedRobot(self.cfg), interface=can_cfg.interface, channel=can_cfg.channel, **kwargs
+        )
+        runner.start()
+        log.info("simulated firmware on %s:%s", can_cfg.interface, can_cfg.channel)
+        return runner
+
+    def _wait_for_cycles(self) -> None:
+        assert self.loop is not None
+        deadline = time.monotonic() + LOOP_START_TIMEOUT_S
+        while self.loop.health().loop.cycles == 0:
+            if time.monotonic() > deadline:
+                raise DriveError(f"the control loop ran no cycle within {LOOP_START_TIMEOUT_S:g} s")
+            time.sleep(0.005)
+
+    def main_loop(self) -> None:
+        """Supervise until :attr:`should_exit` (see the module docstring).
+
+        :raises DriveError: a thread died or the control loop stalled.
+        """
+        assert self.loop is not None
+        assert self.server is not None
+        loop, server, notifier = self.loop, self.server, self.notifier
+        watchdog_s = watchdog_interval_s()
+        pet_every_s = watchdog_s / 2.0 if watchdog_s else None
+        status_every_s = self.cfg.daemon.notify_status_period_s
+        if watchdog_s:
+            log.info(
+                "systemd watchdog %.3g s: petting every %.3g s while cycles advance",
+                watchdog_s,
+                pet_every_s,
+            )
+        now = time.monotonic()
+        next_pet = now
+        next_status = now + status_every_s
+        last_cycles = loop.health().loop.cycles
+        last_progress = now
+        pet_cycles = -1
+        waits = [SUPERVISE_PERIOD_S, status_every_s] + ([pet_every_s] if pet_every_s else [])
+        period = min(waits)
+        while not self.should_exit.wait(period):
+            now = time.monotonic()
+            if self.sim is not None:
+                self.sim.check()
+            if not server.alive:
+                raise DriveError(f"the socket server thread died: {server.error!r}")
+            health = loop.health()
+            cycles = health.loop.cycles
+            if cycles != last_cycles:
+                last_cycles, last_progress = cycles, now
+            elif now - last_progress > LOOP_STALL_S:
+                raise DriveError(f"the control loop ran no cycle for {now - last_progress:.1f} s")
+            if pet_every_s is not None and now >= next_pet:
+                if cycles != pet_cycles:  # only a loop that runs keeps systemd's watchdog fed
+                    notifier.watchdog()
+                    pet_cycles = cycles
+                next_pet = now + pet_every_s
+            if now >= next_status:
+                notifier.status(self._status_text())
+                next_status = now + status_every_s
+        log.info(
+            "signal %s received: shutting down",
+            ", ".join(_signal_name(s) for s in self.signals_received),
+        )
+
+    def shutdown(self) -> None:
+        """Undo the start-up in reverse; safe after a partial start-up.  Never raises."""
+        self.notifier.stopping("stopping: zero commands, then DISARM")
+        steps: list[tuple[str, Any]] = [
+            ("socket server", self.server.stop if self.server else None),
+            ("socket", self._close_unserved_socket if self._bound else None),
+            ("control loop", self.loop.stop if self.loop else None),
+            (
+                "hardware",
+                self.hardware.close if self.hardware is not None and self.loop is None else None,
+            ),
+            ("recorder", self.recorder.close if self.recorder else None),
+            ("simulator", self.sim.stop if self.sim else None),
+        ]
+        for name, step in steps:
+            if step is None:
+                continue
+            try:
+                step()
+            except Exception:
+                log.exception("shutdown: stopping the %s failed", name)
+        self.notifier.close()
+        if self._switch_interval is not None:
+            sys.setswitchinterval(self._switch_interval)
+            self._switch_interval = None
+        log.info("shutdown complete")
+
+    def _close_unserved_socket(self) -> None:
+        """Start-up failed between binding the socket and starting the server."""
+        bound, self._bound = self._bound, None
+        if bound is not None:
+            bound.sock.close()
+            with contextlib.suppress(OSError):
+                if os.stat(bound.path).st_ino == bound.inode[1]:
+                    os.unlink(bound.path)
+
+    # -- status ------------------------------------------------------------------------------------
+
+    def _status_text(self) -> str:
+        if self.loop is None:
+            return "starting"
+        health = self.loop.health()
+        clients = len(self.server.counters()["clients"]) if self.server else 0
+        return (
+            f"{health.state.value}: {health.reason}; {health.loop.cycles} cycles, "
+            f"{health.loop.missed_cycles} missed; {clients} client{'s' if clients != 1 else ''}"
+        )
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return str(signum)
