@@ -159,9 +159,11 @@ class FaultRecord:
     def wheel(self) -> Wheel:
         return self.fault.wheel
 
-    def describe(self) -> str:
+    def describe(self, origin_s: float = 0.0) -> str:
+        """One line for the log; times relative to ``origin_s`` (the simulation's start)."""
         verb = "" if self.event == "start" else "end of: "
-        return f"t={self.time_s:.4f} s {self.fault.wheel.value}: {verb}{self.fault.describe()}"
+        when = self.time_s - origin_s
+        return f"t={when:.4f} s {self.fault.wheel.value}: {verb}{self.fault.describe()}"
 
 
 def _for(duration_s: float | None) -> str:

@@ -376,7 +376,7 @@ class SimulatedRobot:
     def _record(self, time_s: float, event: str, fault: Fault) -> None:
         record = FaultRecord(time_s, "start" if event == "start" else "end", fault)
         self.fault_log.append(record)
-        log.info("sim fault: %s", record.describe())
+        log.info("sim fault: %s", record.describe(self._start_s))
 
     def _apply(self, fault: Fault, now_s: float) -> None:
         board = self._boards[fault.wheel]

@@ -1,0 +1,202 @@
+"""``mecanum-drive sim``: four simulated wheel boards on a CAN bus, with ground truth.
+
+Runs until ``--duration`` has passed or SIGINT/SIGTERM arrives, then stops the boards' thread and
+closes the bus.  ``--truth-log FILE`` writes the ground truth as JSON lines (docs/sim.md), one per
+``1 / --truth-rate`` seconds; ``--scenario FILE`` injects the faults of a scenario timeline.
+Exit status: 0 after ``--duration`` or SIGTERM, 130 after SIGINT, 1 on a bus or runtime fault,
+78 on a configuration or scenario error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+from mecanum_drive.cli import EXIT_INTERRUPTED, EXIT_OK
+from mecanum_drive.commands.common import (
+    add_bus_options,
+    add_config_option,
+    finite_float,
+    load_with_overrides,
+)
+from mecanum_drive.errors import ConfigError, ConfigIssue
+
+log = logging.getLogger("mecanum_drive.sim")
+
+#: Seconds between two progress lines on stderr (at log level info).
+_PROGRESS_EVERY_S = 5.0
+
+
+def _positive_float(text: str) -> float:
+    value = finite_float(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "sim",
+        help="run four simulated wheel boards on a CAN bus (virtual, vcan0, ...)",
+        description="Run the simulated firmware of the four wheel boards on a CAN bus, "
+        "as firmware_proto/README.md specifies it, with motor dynamics, ground truth and "
+        "fault injection (docs/sim.md).",
+    )
+    add_config_option(parser)
+    add_bus_options(parser)
+    parser.add_argument(
+        "--truth-log",
+        type=Path,
+        metavar="FILE",
+        help="write the ground truth as JSON lines to FILE",
+    )
+    parser.add_argument(
+        "--truth-rate",
+        type=_positive_float,
+        default=100.0,
+        metavar="HZ",
+        help="ground-truth lines per second (default: 100)",
+    )
+    parser.add_argument(
+        "--scenario", type=Path, metavar="FILE", help="fault timeline to inject (YAML)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=_positive_float,
+        metavar="S",
+        help="stop after S seconds (default: run until SIGINT/SIGTERM)",
+    )
+    parser.add_argument("--seed", type=int, help="random seed (overrides sim.seed)")
+    parser.set_defaults(handler=_run)
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event, received: list[int]) -> Iterator[None]:
+    """SIGINT and SIGTERM set ``stop``; the previous handlers come back afterwards."""
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        received.append(signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _open_log(path: Path | None) -> contextlib.AbstractContextManager[IO[str] | None]:
+    if path is None:
+        return contextlib.nullcontext()
+    try:
+        return path.open("w", encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(
+            [ConfigIssue("--truth-log", f"cannot write {str(path)!r}: {exc.strerror or exc}")],
+            "command line",
+        ) from exc
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mecanum_drive.sim.robot import SimulatedRobot
+    from mecanum_drive.sim.runner import SimRunner
+    from mecanum_drive.sim.scenario import load_scenario
+
+    cfg = load_with_overrides(args)
+    scenario = load_scenario(args.scenario) if args.scenario is not None else None
+    robot = SimulatedRobot(cfg, seed=args.seed)
+    if scenario is not None:
+        robot.load_scenario(scenario)
+        log.info("scenario %r: %d events", scenario.name, len(scenario.events))
+    bus_kwargs: dict[str, Any] = {}
+    if cfg.can.interface not in ("socketcan", "virtual"):
+        bus_kwargs["bitrate"] = cfg.can.bitrate
+    stop = threading.Event()
+    signals: list[int] = []
+    with (
+        _open_log(args.truth_log) as truth_file,
+        _stop_on_signals(stop, signals),
+        SimRunner.open(
+            robot, interface=cfg.can.interface, channel=cfg.can.channel, **bus_kwargs
+        ) as runner,
+    ):
+        log.info(
+            "simulating %d boards on %s:%s (feedback every %g s, status every %g s)",
+            len(cfg.wheels.items()),
+            cfg.can.interface,
+            cfg.can.channel,
+            cfg.firmware.feedback_period_s,
+            cfg.firmware.status_period_s,
+        )
+        _supervise(runner, stop, truth_file, args.truth_rate, args.duration)
+    stats = runner.stats
+    log.info(
+        "stopped: %d frames sent, %d received, %d send errors, %d overruns, %d faults injected",
+        stats.frames_sent,
+        stats.frames_received,
+        stats.send_errors,
+        stats.overruns,
+        sum(1 for r in robot.fault_log if r.event == "start"),
+    )
+    runner.check()
+    if signal.SIGINT in signals:
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+def _supervise(
+    runner: Any,
+    stop: threading.Event,
+    truth_file: IO[str] | None,
+    truth_rate_hz: float,
+    duration_s: float | None,
+) -> None:
+    """The main thread: truth log at its rate (absolute deadlines), progress, thread health."""
+    period = 1.0 / truth_rate_hz
+    start = time.monotonic()
+    end = start + duration_s if duration_s is not None else float("inf")
+    next_sample = start
+    next_progress = start + _PROGRESS_EVERY_S
+    lines = 0
+    while not stop.is_set():
+        now = time.monotonic()
+        if now >= end:
+            break
+        runner.check()
+        if truth_file is not None and now >= next_sample:
+            sample = runner.truth()
+            record = sample.as_dict()
+            record["elapsed_s"] = sample.time_s - start
+            truth_file.write(json.dumps(record, separators=(",", ":")) + "\n")
+            lines += 1
+            if lines % 100 == 0:
+                truth_file.flush()
+            next_sample += period
+            if next_sample <= now:  # fell behind: skip samples, keep the phase
+                next_sample += period * (int((now - next_sample) / period) + 1)
+        if now >= next_progress:
+            next_progress += _PROGRESS_EVERY_S
+            stats = runner.stats
+            pose = runner.truth().pose
+            log.info(
+                "t=%.1f s: %d frames sent, %d received, %d overruns; pose x=%.3f y=%.3f th=%.3f",
+                now - start,
+                stats.frames_sent,
+                stats.frames_received,
+                stats.overruns,
+                pose.x,
+                pose.y,
+                pose.theta,
+            )
+        wake = min(next_sample if truth_file is not None else now + 0.1, end, next_progress)
+        stop.wait(max(0.0, wake - time.monotonic()))

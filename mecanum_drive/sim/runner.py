@@ -1,0 +1,280 @@
+"""Runs a :class:`~mecanum_drive.sim.robot.SimulatedRobot` on a python-can bus in real time.
+
+The thin shell around the pure robot: one thread owns it, receives with ``bus.recv(timeout)``
+until the next deadline, steps the robot at ``time.monotonic()`` and sends what it produced.
+Deadlines are absolute: the thread ticks at ``tick_hz`` (1 kHz) on a fixed grid
+(``next += period``, overruns counted, never drifting), and wakes earlier when a board has a
+frame due sooner (so feedback leaves at its slot time and its configured jitter, not rounded to
+the tick).  Other threads reach the robot through :meth:`SimRunner.locked`.
+
+Works with any python-can interface: ``virtual`` in-process, ``socketcan`` on ``vcan0`` across
+processes.  The runner never closes a bus it was given; :meth:`SimRunner.open` opens one that it
+then owns and closes on :meth:`SimRunner.stop`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any
+
+import can
+
+from mecanum_drive.errors import DriveError
+from mecanum_drive.sim.robot import SimulatedRobot, TruthSample
+
+log = logging.getLogger(__name__)
+
+#: Seconds between two log lines about the same kind of bus error.
+_LOG_EVERY_S = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerStats:
+    """Counters of a running simulator.
+
+    :param ticks: loop iterations.
+    :param overruns: ticks of the fixed grid missed entirely (the loop was late by a period).
+    :param max_lateness_s: worst wake-up lateness past a deadline, s.
+    :param frames_received: frames taken from the bus.
+    :param frames_sent: frames handed to the bus.
+    :param send_errors: frames the bus refused (dropped, as a board does with a full mailbox).
+    :param receive_errors: errors raised by ``bus.recv``.
+    :param superseded_frames: stale frames dropped because the loop fell behind.
+    """
+
+    ticks: int = 0
+    overruns: int = 0
+    max_lateness_s: float = 0.0
+    frames_received: int = 0
+    frames_sent: int = 0
+    send_errors: int = 0
+    receive_errors: int = 0
+    superseded_frames: int = 0
+
+
+class SimRunner:
+    """Runs the simulated boards on ``bus`` in a thread: :meth:`start` / :meth:`stop`, or use it
+    as a context manager.
+
+    :param robot: the simulated robot (the runner's thread owns it while running).
+    :param bus: an open python-can bus.
+    :param tick_hz: rate of the fixed deadline grid, Hz.
+    :param owns_bus: shut the bus down on :meth:`stop` (set by :meth:`open`).
+    """
+
+    def __init__(
+        self,
+        robot: SimulatedRobot,
+        bus: can.BusABC,
+        *,
+        tick_hz: float = 1000.0,
+        owns_bus: bool = False,
+    ) -> None:
+        if not tick_hz > 0.0:
+            raise ValueError(f"tick_hz must be > 0, got {tick_hz!r}")
+        self.robot = robot
+        self.bus = bus
+        self._period_s = 1.0 / tick_hz
+        self._owns_bus = owns_bus
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._stats = RunnerStats()
+        self._last_log: dict[str, float] = {}
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls, robot: SimulatedRobot, *, interface: str, channel: str, **bus_kwargs: Any
+    ) -> SimRunner:
+        """A runner on a bus it opens itself (and closes on :meth:`stop`).
+
+        :raises DriveError: the bus cannot be opened.
+        """
+        try:
+            bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise DriveError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+        return cls(robot, bus, owns_bus=True)
+
+    # ----------------------------------------------------------------------------------------
+    # Lifecycle
+    # ----------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the thread (the boards power up now, if the robot has not started yet)."""
+        if self._thread is not None:
+            raise RuntimeError("SimRunner already started")
+        if self._closed:
+            raise RuntimeError("SimRunner was stopped; create a new one")
+        self._thread = threading.Thread(target=self._run, name="sim-runner", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread and close the bus if this runner opened it.  Idempotent.
+
+        :raises DriveError: the thread did not stop within ``timeout_s``.
+        """
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        try:
+            if thread is not None:
+                thread.join(timeout_s)
+                if thread.is_alive():
+                    raise DriveError(f"simulator thread did not stop within {timeout_s:g} s")
+        finally:
+            if self._owns_bus and not self._closed:
+                self.bus.shutdown()
+            self._closed = True
+
+    def __enter__(self) -> SimRunner:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        """True while the thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def error(self) -> BaseException | None:
+        """What killed the thread, if anything did."""
+        return self._error
+
+    def check(self) -> None:
+        """Raise if the thread died (call it from a supervising loop).
+
+        :raises DriveError: the simulator thread ended with an exception.
+        """
+        if self._error is not None:
+            raise DriveError(f"simulator thread died: {self._error!r}") from self._error
+
+    # ----------------------------------------------------------------------------------------
+    # Access from other threads
+    # ----------------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[SimulatedRobot]:
+        """The robot, held still (between two ticks) for the duration of the ``with`` block:
+        inject faults, read boards.  Keep the block short."""
+        with self._lock:
+            yield self.robot
+
+    def truth(self) -> TruthSample:
+        """The robot's ground truth now (``time_s`` is monotonic seconds)."""
+        with self._lock:
+            return self.robot.truth()
+
+    @property
+    def stats(self) -> RunnerStats:
+        with self._lock:
+            return RunnerStats(
+                ticks=self._stats.ticks,
+                overruns=self._stats.overruns,
+                max_lateness_s=self._stats.max_lateness_s,
+                frames_received=self._stats.frames_received,
+                frames_sent=self._stats.frames_sent,
+                send_errors=self._stats.send_errors,
+                receive_errors=self._stats.receive_errors,
+                superseded_frames=self.robot.superseded_frames,
+            )
+
+    # ----------------------------------------------------------------------------------------
+    # The thread
+    # ----------------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # the supervisor sees it through check()
+            self._error = exc
+            log.exception("simulator thread died")
+
+    def _loop(self) -> None:
+        period = self._period_s
+        monotonic = time.monotonic
+        robot = self.robot
+        ticks = overruns = received = sent = send_errors = receive_errors = 0
+        max_late = 0.0
+        with self._lock:
+            t0 = monotonic()
+            if not robot.started:
+                robot.start(t0)
+            tick_index = 1
+            next_tick = t0 + period
+        while not self._stop.is_set():
+            with self._lock:
+                wake = min(next_tick, robot.next_event_s())
+            # Receive until the deadline; every frame reaches the robot at its arrival time.
+            while True:
+                timeout = wake - monotonic()
+                if timeout <= 0.0:
+                    break
+                try:
+                    msg = self.bus.recv(timeout)
+                except can.CanError as exc:
+                    receive_errors += 1
+                    self._log_throttled("recv", "CAN receive error: %s", exc)
+                    time.sleep(min(max(timeout, 0.0), period))
+                    continue
+                if msg is None:
+                    break
+                if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                    continue
+                received += 1
+                with self._lock:
+                    robot.receive(monotonic(), msg.arbitration_id, bytes(msg.data))
+                    wake = min(wake, robot.next_event_s())
+            now = monotonic()
+            max_late = max(max_late, now - wake)
+            with self._lock:
+                frames = robot.step(now, coalesce=True)
+            for arbitration_id, data in frames:
+                try:
+                    self.bus.send(
+                        can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+                    )
+                    sent += 1
+                except can.CanError as exc:
+                    send_errors += 1
+                    self._log_throttled("send", "CAN send failed, frame dropped: %s", exc)
+            ticks += 1
+            if now >= next_tick:
+                tick_index += 1
+                next_tick = t0 + tick_index * period
+                if next_tick <= now:  # fell a whole period behind: skip, keep the phase
+                    missed = int((now - next_tick) / period) + 1
+                    overruns += missed
+                    tick_index += missed
+                    next_tick = t0 + tick_index * period
+            with self._lock:
+                self._stats = RunnerStats(
+                    ticks=ticks,
+                    overruns=overruns,
+                    max_lateness_s=max_late,
+                    frames_received=received,
+                    frames_sent=sent,
+                    send_errors=send_errors,
+                    receive_errors=receive_errors,
+                )
+
+    def _log_throttled(self, key: str, fmt: str, *args: object) -> None:
+        now = time.monotonic()
+        if now - self._last_log.get(key, -_LOG_EVERY_S) >= _LOG_EVERY_S:
+            self._last_log[key] = now
+            log.warning(fmt, *args)
