@@ -1,0 +1,60 @@
+"""The simulated wheel firmware: four boards that speak firmware_proto exactly as real ones must.
+
+Pure core (explicit time, deterministic for a seed)::
+
+    motor.Motor          first-order speed response with limits, floor-quantized encoder, noise
+    board.WheelBoard     one board's firmware (firmware_proto/README.md), raw frames in and out
+    robot.SimulatedRobot four boards + motors + exact SE(2) ground truth + fault injection
+    faults, scenario     the injectable faults and their YAML timeline
+
+Thin shell: :class:`~mecanum_drive.sim.runner.SimRunner` runs a robot on a python-can bus in a
+1 kHz thread; ``mecanum-drive sim`` is the command line.  docs/sim.md describes it all.
+"""
+
+from __future__ import annotations
+
+from mecanum_drive.sim.board import BoardSnapshot, BoardStats, Frame, WheelBoard
+from mecanum_drive.sim.faults import (
+    FAULT_TYPES,
+    AddLatency,
+    CorruptFrames,
+    Fault,
+    FaultRecord,
+    FreezeEncoder,
+    LatchFault,
+    Reboot,
+    SilenceFrames,
+    Slip,
+)
+from mecanum_drive.sim.motor import Motor, MotorParams
+from mecanum_drive.sim.robot import SimulatedRobot, TruthSample, WheelTruth
+from mecanum_drive.sim.runner import RunnerStats, SimRunner
+from mecanum_drive.sim.scenario import Scenario, ScenarioEvent, load_scenario, parse_scenario
+
+__all__ = [
+    "FAULT_TYPES",
+    "AddLatency",
+    "BoardSnapshot",
+    "BoardStats",
+    "CorruptFrames",
+    "Fault",
+    "FaultRecord",
+    "Frame",
+    "FreezeEncoder",
+    "LatchFault",
+    "Motor",
+    "MotorParams",
+    "Reboot",
+    "RunnerStats",
+    "Scenario",
+    "ScenarioEvent",
+    "SilenceFrames",
+    "SimRunner",
+    "SimulatedRobot",
+    "Slip",
+    "TruthSample",
+    "WheelBoard",
+    "WheelTruth",
+    "load_scenario",
+    "parse_scenario",
+]
