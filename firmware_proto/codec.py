@@ -53,6 +53,8 @@ WHEEL_BOARD_NODE = "WheelBoard"
 class Codec:
     """Encodes and decodes the protocol's messages, compiled from a cantools database.
 
+    A codec holds no state once built: one instance can be shared by every thread.
+
     :param database: a loaded ``cantools.database.can.Database`` (see :meth:`from_dbc`).
     :param source: where it came from, for error messages.
     :raises DatabaseError: the database breaks a rule the codec relies on.
