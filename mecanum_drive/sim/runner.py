@@ -45,7 +45,8 @@ class RunnerStats:
     :param frames_sent: frames handed to the bus.
     :param send_errors: frames the bus refused (dropped, as a board does with a full mailbox).
     :param receive_errors: errors raised by ``bus.recv``.
-    :param superseded_frames: stale frames dropped because the loop fell behind.
+    :param superseded_frames: stale frames dropped because the loop fell more than
+        ``max_backlog_s`` behind.
     """
 
     ticks: int = 0
@@ -66,6 +67,8 @@ class SimRunner:
     :param bus: an open python-can bus.
     :param tick_hz: rate of the fixed deadline grid, Hz.
     :param owns_bus: shut the bus down on :meth:`stop` (set by :meth:`open`).
+    :param max_backlog_s: when the thread wakes later than this past a deadline, only the newest
+        frame of each id is sent (the others are counted in ``superseded_frames``), s.
     """
 
     def __init__(
@@ -75,12 +78,14 @@ class SimRunner:
         *,
         tick_hz: float = 1000.0,
         owns_bus: bool = False,
+        max_backlog_s: float = 0.02,
     ) -> None:
         if not tick_hz > 0.0:
             raise ValueError(f"tick_hz must be > 0, got {tick_hz!r}")
         self.robot = robot
         self.bus = bus
         self._period_s = 1.0 / tick_hz
+        self._max_backlog_s = max_backlog_s
         self._owns_bus = owns_bus
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -241,9 +246,12 @@ class SimRunner:
                     robot.receive(monotonic(), msg.arbitration_id, bytes(msg.data))
                     wake = min(wake, robot.next_event_s())
             now = monotonic()
-            max_late = max(max_late, now - wake)
+            late = now - wake
+            max_late = max(max_late, late)
             with self._lock:
-                frames = robot.step(now, coalesce=True)
+                # A short stall: send what fell due (a few frames back to back, counters without
+                # gaps); a long one (the process was stopped): only the newest frame of each id.
+                frames = robot.step(now, coalesce=late > self._max_backlog_s)
             for arbitration_id, data in frames:
                 try:
                     self.bus.send(
