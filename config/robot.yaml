@@ -123,3 +123,5 @@ sim:
   velocity_noise_radps: 0.005
   feedback_jitter_s: 0.0002
   seed: 0
+  imu_noise_radps: 0.002      # chassis IMU (only with firmware.imu_period_s): 1-sigma noise
+  imu_bias_radps: 0.0         # and constant bias of its yaw rate

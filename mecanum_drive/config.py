@@ -281,6 +281,9 @@ class SimConfig:
     velocity_noise_radps: float = bounded(0.005, ge=0.0)
     feedback_jitter_s: float = bounded(0.0002, ge=0.0)
     seed: int = 0
+    #: The chassis IMU (sent when firmware.imu_period_s is set): 1-sigma noise and bias.
+    imu_noise_radps: float = bounded(0.002, ge=0.0)
+    imu_bias_radps: float = bounded(0.0, ge=-1.0, le=1.0)
 
 
 @dataclass(frozen=True, slots=True)

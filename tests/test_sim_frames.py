@@ -188,3 +188,22 @@ def test_sim_frames_crc_detects_a_flipped_bit() -> None:
     assert not crc_ok(arbitration_id, bytes([data[0] ^ 1]) + data[1:])
     with pytest.raises(AssertionError):
         parse_feedback(WHEEL_FEEDBACK_BASE, bytes(8))  # all zeros: wrong CRC
+
+
+IMU_YAW_RATE_ID = 0x050
+
+
+def parse_imu(arbitration_id: int, data: bytes) -> tuple[int, bool, float]:
+    """(counter, valid, yaw rate in rad/s) of an ImuYawRate frame."""
+    assert arbitration_id == IMU_YAW_RATE_ID
+    assert len(data) == 4, data.hex()
+    assert crc_ok(arbitration_id, data), f"bad CRC {data.hex()}"
+    return data[1] & 0xF, bool(data[1] & 0x10), struct.unpack_from("<h", data, 2)[0] * 0.0005
+
+
+def test_sim_frames_imu_helper_matches_the_codec() -> None:
+    from firmware_proto.codec import default_codec
+    from firmware_proto.messages import ImuYawRate
+
+    frame = default_codec().encode(ImuYawRate(yaw_rate_radps=-1.2345, valid=True, counter=9))
+    assert parse_imu(*frame) == (9, True, pytest.approx(-1.2345, abs=0.00025))

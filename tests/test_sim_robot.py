@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 from test_sim_frames import (
     ARM,
+    IMU_YAW_RATE_ID,
     board_control,
     is_feedback,
     parse_feedback,
+    parse_imu,
     wheel_command,
 )
 
@@ -306,3 +308,27 @@ def test_robot_before_start_has_no_time(cfg: RobotConfig) -> None:
     robot.step(5.0)
     assert robot.started
     assert robot.start_s == 5.0
+
+
+def test_robot_imu_measures_the_true_yaw_rate_plus_bias(cfg: RobotConfig) -> None:
+    fw = dataclasses.replace(cfg.firmware, imu_period_s=0.005)
+    sim = dataclasses.replace(cfg.sim, imu_noise_radps=0.0, imu_bias_radps=0.05)
+    cfg = cfg.replace(firmware=fw, sim=sim)
+    robot = SimulatedRobot(cfg)
+    host = Host(robot, cfg)
+    host.arm_all(0.001)
+    host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.0, 0.0, 1.0))
+    host.run(0.6)
+    imu = [(t, parse_imu(i, d)) for t, i, d in host.frames if i == IMU_YAW_RATE_ID]
+    assert len(imu) == 121  # 0, 5, ..., 600 ms
+    assert [c for _, (c, _, _) in imu[:18]] == [k % 16 for k in range(18)]
+    assert all(valid for _, (_, valid, _) in imu)
+    assert imu[-1][1][2] == pytest.approx(robot.truth().twist.wz + 0.05, abs=0.00025)
+    assert imu[0][1][2] == pytest.approx(0.05, abs=0.00025)  # at rest: the bias alone
+
+
+def test_robot_has_no_imu_unless_configured(cfg: RobotConfig) -> None:
+    robot = SimulatedRobot(cfg)
+    frames = robot.step(0.5)
+    assert cfg.firmware.imu_period_s is None
+    assert not [f for f in frames if f.arbitration_id == IMU_YAW_RATE_ID]

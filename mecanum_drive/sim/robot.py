@@ -42,6 +42,7 @@ from mecanum_drive.sim.faults import (
     SilenceFrames,
     Slip,
 )
+from mecanum_drive.sim.imu import ImuSensor
 from mecanum_drive.sim.motor import Motor, MotorParams
 from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
 from mecanum_drive.wheels import WHEEL_ORDER, Wheel
@@ -148,8 +149,9 @@ class SimulatedRobot:
             geo.half_track_m,
             radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
         )
+        # Children by index: adding a stream at the end leaves the others unchanged.
         seeds = np.random.SeedSequence(cfg.sim.seed if seed is None else seed).spawn(
-            2 * len(WHEEL_ORDER)
+            2 * len(WHEEL_ORDER) + 1
         )
         self._boards: dict[Wheel, WheelBoard] = {}
         self._direction = np.array([cfg.wheels[w].direction for w in WHEEL_ORDER], dtype=float)
@@ -170,6 +172,15 @@ class SimulatedRobot:
                 firmware_version=SIM_FIRMWARE_VERSION,
             )
         self._board_list = [self._boards[w] for w in WHEEL_ORDER]
+        self._imu: ImuSensor | None = None
+        if cfg.firmware.imu_period_s is not None:
+            self._imu = ImuSensor(
+                cfg.firmware.imu_period_s,
+                self.codec,
+                np.random.default_rng(seeds[2 * len(WHEEL_ORDER)]),
+                noise_radps=cfg.sim.imu_noise_radps,
+                bias_radps=cfg.sim.imu_bias_radps,
+            )
         self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
         self._frozen: dict[Wheel, int] = dict.fromkeys(WHEEL_ORDER, 0)
         self._fraction = np.ones(len(WHEEL_ORDER))
@@ -216,6 +227,8 @@ class SimulatedRobot:
         self._start_s = now_s
         for board in self._board_list:
             board.power_up(now_s)
+        if self._imu is not None:
+            self._imu.power_up(now_s)
         for event in self._pending_events:
             self.schedule(event.fault, now_s + event.at_s)
         self._pending_events.clear()
@@ -245,6 +258,8 @@ class SimulatedRobot:
     def next_event_s(self) -> float:
         """The earliest time at which a board or the fault timeline has something to do, s."""
         soonest = min(board.next_event_s() for board in self._board_list)
+        if self._imu is not None:
+            soonest = min(soonest, self._imu.next_event_s())
         if self._events:
             soonest = min(soonest, self._events[0][0])
         return soonest
@@ -342,6 +357,8 @@ class SimulatedRobot:
             t_next = now_s if now_s - self._now_s <= _CHUNK_MAX_S else self._now_s + TRUTH_STEP_S
             if self._events:
                 t_next = min(t_next, max(self._events[0][0], self._now_s))
+            if self._imu is not None:
+                t_next = min(t_next, max(self._imu.next_event_s(), self._now_s))
             self._move_to(t_next)
 
     def _run_due_events(self) -> None:
@@ -372,6 +389,10 @@ class SimulatedRobot:
             self._pose = integrate(self._pose, twist, dt)
             self._distance_m += math.hypot(twist.vx, twist.vy) * dt
         self._now_s = t_s
+        if self._imu is not None and self._imu.next_event_s() <= t_s:
+            # The gyro measures the instantaneous yaw rate over the ground.
+            wz = float(self.kinematics.forward_array(self.ground_speeds())[2])
+            self._outbox.append(Frame(*self._imu.sample(wz)))
 
     def _record(self, time_s: float, event: str, fault: Fault) -> None:
         record = FaultRecord(time_s, "start" if event == "start" else "end", fault)
