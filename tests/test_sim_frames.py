@@ -206,4 +206,6 @@ def test_sim_frames_imu_helper_matches_the_codec() -> None:
     from firmware_proto.messages import ImuYawRate
 
     frame = default_codec().encode(ImuYawRate(yaw_rate_radps=-1.2345, valid=True, counter=9))
-    assert parse_imu(*frame) == (9, True, pytest.approx(-1.2345, abs=0.00025))
+    counter, valid, yaw_rate = parse_imu(*frame)
+    assert (counter, valid) == (9, True)
+    assert yaw_rate == pytest.approx(-1.2345, abs=0.00025)
