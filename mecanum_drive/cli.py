@@ -33,6 +33,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.commands.run_cmd",
     "mecanum_drive.commands.replay_cmd",
     "mecanum_drive.commands.monitor_cmd",
+    "mecanum_drive.commands.jog_cmd",
     "mecanum_drive.commands.sim_cmd",
 )
 
