@@ -348,3 +348,13 @@ def test_fault_scheduled_in_the_past_applies_at_once(cfg: RobotConfig) -> None:
     bus.run(0.6)
     assert bus.robot.fault_log[0].time_s == 0.5
     assert not bus.of(FL, "feedback", 0.5 + 1e-9)
+
+
+def test_fault_reboot_with_a_persisting_cause_boots_into_fault(cfg: RobotConfig) -> None:
+    bus = Bus(cfg)
+    inject_at(bus, 0.2, LatchFault(FL, "encoder_fault", duration_s=1.0))
+    inject_at(bus, 0.3, Reboot(FL))
+    bus.run(0.45)
+    status = parse_status(*bus.of(FL, "status", 0.3)[-1][1:])
+    assert (status.state, status.faults) == (FAULT, ENCODER_FAULT)  # found again at boot
+    assert status.rejected_frames == 0

@@ -13,6 +13,8 @@ import can
 import pytest
 from test_sim_frames import (
     ARM,
+    ARMED,
+    BAD_COMMAND_FRAMES,
     CLEAR_FAULTS,
     COMMAND_TIMEOUT,
     ESTOP,
@@ -33,6 +35,7 @@ from mecanum_drive.errors import DriveError
 from mecanum_drive.sim.faults import SilenceFrames
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
+from mecanum_drive.sim.scenario import parse_scenario
 from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
 pytestmark = pytest.mark.integration
@@ -252,3 +255,39 @@ def test_runner_survives_garbage_frames(
     assert runner.running
     wait_for(host, lambda m: is_status(m.arbitration_id))
     assert runner.stats.frames_received >= 3
+
+
+def test_runner_counts_bad_crc_and_stale_counters_then_latches(
+    runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
+) -> None:
+    node = robot_config.wheels[Wheel.FRONT_RIGHT].node_id
+    wait_for(host, lambda m: is_status(m.arbitration_id))
+    # In IDLE (no watchdog to race with): commands are checked and counted all the same.
+    good = wheel_command(node, 1.0, counter=5)
+    send(host, good)
+    send(host, (good[0], bytes([good[1][0] ^ 0x10]) + good[1][1:]))  # bad CRC
+    send(host, good)  # stale: counter 5 again
+    wait_for(host, status_of(node, lambda s: s.rejected_frames == 2 and s.faults == 0))
+    send(host, good)  # the third rejected frame in a row
+    wait_for(host, status_of(node, lambda s: s.state == FAULT and s.faults == BAD_COMMAND_FRAMES))
+
+
+def test_runner_scenario_reboot_is_seen_on_the_bus(
+    robot_config: RobotConfig, channel: str, host: can.BusABC
+) -> None:
+    node = robot_config.wheels[Wheel.REAR_RIGHT].node_id
+    robot = SimulatedRobot(robot_config)
+    robot.load_scenario(
+        parse_scenario(
+            {"events": [{"at_s": 0.3, "fault": "reboot", "wheel": "rear_right", "downtime_s": 0.2}]}
+        )
+    )
+    with SimRunner.open(robot, interface="virtual", channel=channel) as sim:
+        send(host, board_control(ARM, 0, node))
+        wait_for(host, status_of(node, lambda s: s.state == ARMED))
+        before = time.monotonic()
+        # After the reboot: a status with counter 0 in IDLE, having been silent for the downtime.
+        wait_for(host, status_of(node, lambda s: s.counter == 0 and s.state == IDLE))
+        assert time.monotonic() - before > 0.1
+        assert [r.event for r in robot.fault_log] == ["start"]
+        sim.check()
