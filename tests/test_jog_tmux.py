@@ -256,13 +256,17 @@ def test_jog_tmux_quitting_stops_and_disarms(
     # Keep a key going while quitting: the robot is moving when the quit arrives.
     hold(term, drive, "i", hold_s=0.7)
     if keys[0] == "Escape":
-        term.keys("Escape")
+        term.keys("Escape")  # stops at once, like any command key, then asks
         term.wait_for("Quit the jog?")
         assert drive.health()["state"] == "ACTIVE"
+    else:
+        assert _sample(drive)[2] == pytest.approx(0.2)  # still moving when Ctrl-C arrives
     quit_at = time.monotonic()
     term.keys(keys[-1])
+    stop_s = time_to_stop(drive, quit_at)
+    print(f"\nstop time after quitting ({' '.join(keys)}): {stop_s:.3f} s")
+    assert stop_s < STOP_BOUND_S
     assert term.exit_status() == 0
-    assert time_to_stop(drive, quit_at) < STOP_BOUND_S
     assert drive.wait_state("DISABLED", timeout_s=2.0)["state"] == "DISABLED"
 
 
@@ -274,7 +278,9 @@ def test_jog_tmux_closing_the_terminal_stops_and_disarms(
     assert _sample(drive)[2] == pytest.approx(0.2)
     closed_at = time.monotonic()
     term.kill()  # SIGHUP to the jog, as a closed terminal or a dropped SSH link
-    assert time_to_stop(drive, closed_at) < STOP_BOUND_S
+    stop_s = time_to_stop(drive, closed_at)
+    print(f"\nstop time after closing the terminal: {stop_s:.3f} s")
+    assert stop_s < STOP_BOUND_S
     # DISARM proves the jog's own exit path ran (a dropped client is only zeroed).
     assert drive.wait_state("DISABLED", timeout_s=2.0)["state"] == "DISABLED"
 

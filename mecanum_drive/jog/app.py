@@ -275,11 +275,12 @@ class JogApp:
         with self._lock:
             self._command.stop()
         self._sender.stop()
-        self._poller.stop()
+        # Zero and disarm first: the status thread may be waiting up to a second for telemetry.
         for _ in range(EXIT_ZERO_SENDS):
             self._sender.send(Twist.zero())
         if self._cfg.jog.disarm_on_exit:
             self._sender.run_command("disarm", self._session.disarm)
+        self._poller.stop()
         self._session.close()
 
     def run(self) -> int:
