@@ -106,6 +106,7 @@ def test_screen_stale_status_and_failed_sends_are_alerts() -> None:
     link = LinkView("x", status_age_s=3.0, sends=10, send_errors=2, send_error="refused")
     lines = render(_view(), {"state": "ACTIVE"}, link, BOUNDS, prompt="Quit? y")
     alerts = [line.text for line in lines if line.style is Style.ALERT]
+    assert "drive: ACTIVE  [last known: no fresh status]" in alerts
     assert any("none for 3.0 s" in t for t in alerts)
     assert any("2 failed; last: refused" in t for t in alerts)
     assert lines[-1].text == "Quit? y"

@@ -315,3 +315,17 @@ def test_jog_tmux_direct_simulated_drives_and_quits(tmp_path: Path, term: Tmux) 
     term.wait_for("commanded     0.000", timeout_s=STOP_BOUND_S + 1.0)
     term.keys("C-c")
     assert term.exit_status(timeout_s=10.0) == 0
+
+
+def test_jog_tmux_sigterm_stops_and_disarms(daemon: Path, drive: DriveClient, term: Tmux) -> None:
+    start_armed(term, drive, daemon)
+    shell = int(term.tmux("display-message", "-p", "-t", "jog", "#{pane_pid}").strip())
+    children = Path(f"/proc/{shell}/task/{shell}/children").read_text().split()
+    assert len(children) == 1, children  # the jog, started by the pane's shell
+    hold(term, drive, "i", hold_s=0.7)
+    assert _sample(drive)[2] == pytest.approx(0.2)
+    signalled = time.monotonic()
+    os.kill(int(children[0]), signal.SIGTERM)
+    assert time_to_stop(drive, signalled) < STOP_BOUND_S
+    assert term.exit_status() == 0
+    assert drive.wait_state("DISABLED", timeout_s=2.0)["state"] == "DISABLED"

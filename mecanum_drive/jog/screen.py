@@ -250,9 +250,13 @@ def render(
     """The whole screen, top to bottom (the shell crops it to the terminal)."""
     pose = lookup(status, "odometry", "pose")
     theta = lookup(pose, "theta")
+    state = _state_line(status)
+    stale = link.status_age_s is not None and link.status_age_s > STALE_STATUS_S
+    if status is not None and (link.status_error or stale):
+        state = Line(f"{state.text}  [last known: no fresh status]", Style.ALERT)
     lines = [
         Line(f"mecanum-drive jog -- {link.source}", Style.TITLE),
-        _state_line(status),
+        state,
         Line(
             f"speeds: linear {view.speeds.linear_mps:.3f} m/s (max {bounds.max_linear_mps:g})  "
             f"angular {view.speeds.angular_radps:.3f} rad/s (max {bounds.max_angular_radps:g})"

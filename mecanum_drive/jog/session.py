@@ -284,7 +284,7 @@ class DaemonSession:
         try:
             events = client.poll(STATUS_WAIT_S)
         except self._error_type as exc:
-            raise SessionError(f"status: {exc}") from exc
+            raise SessionError(str(exc)) from exc
         if not any(e.get("topic") == "health" for e in events):
             raise SessionError(f"no health event from the daemon within {STATUS_WAIT_S:g} s")
         health = client.latest["health"].get("data")
