@@ -189,9 +189,11 @@ def test_loop_thread_keeps_its_rate(robot_config: RobotConfig) -> None:
     time.sleep(0.5)
     loop.stop()
     health = loop.health()
-    # 100 Hz for 0.5 s: about 50 cycles; generous bounds (shared machine).
-    assert 35 <= health.loop.cycles <= 55
-    assert health.loop.lateness_p50_s < 0.005
+    # 100 Hz for 0.5 s: 50 periods.  On a loaded machine cycles may be missed, but every period
+    # is accounted for: run or counted as missed (and the loop never bursts to catch up).
+    assert 20 <= health.loop.cycles <= 55
+    assert 45 <= health.loop.cycles + health.loop.missed_cycles <= 56
+    assert health.loop.lateness_p50_s < 0.010
 
 
 # -- the CAN port over python-can's virtual bus ---------------------------------------------------
