@@ -483,3 +483,19 @@ def test_board_time_must_not_go_back() -> None:
     bench.run(0.5)
     with pytest.raises(ValueError, match="time went back"):
         bench.board.step(0.4)
+
+
+def test_board_repeated_arm_while_armed_changes_nothing() -> None:
+    # The host repeats BoardControl until the status confirms it: a late Arm must not reset
+    # the counter check (nor restart the watchdog).
+    bench = Bench()
+    bench.arm(0.0, counter=0)
+    bench.send(0.01, wheel_command(NODE, 3.0, counter=6))
+    bench.arm(0.02, counter=1)
+    bench.send(0.03, wheel_command(NODE, 9.0, counter=6))  # repeated: still rejected
+    assert bench.board.target_radps == 3.0
+    assert bench.board.stats.rejected_frames == 1
+    bench.run(0.1095, step_s=0.0005)
+    assert bench.board.state.name == "ARMED"
+    bench.run(0.111)  # 0.01 + 0.1 s after the last valid command, not after the late Arm
+    assert bench.board.faults == FaultFlags.COMMAND_TIMEOUT
