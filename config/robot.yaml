@@ -111,8 +111,8 @@ daemon:
   socket_group: null          # group owning the socket (e.g. robot); null: the daemon's group
   telemetry_hz: 20.0          # highest and default subscription rate (<= 200)
   max_clients: 16             # connected clients at most
-  client_rate_hz: 500.0       # requests/s per client (token bucket); excess dropped and counted
-  client_burst: 100           # requests a client may burst above client_rate_hz
+  client_rate_hz: 200.0       # requests/s per client (token bucket); excess dropped and counted
+  client_burst: 50            # requests a client may burst above client_rate_hz
   notify_status_period_s: 1.0 # STATUS= to systemd this often (Type=notify)
 
 # The simulated wheel firmware (mecanum-drive sim, run --simulate).

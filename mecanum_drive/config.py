@@ -332,9 +332,9 @@ class DaemonConfig:
     #: Connected clients at most; one more is refused.
     max_clients: int = bounded(16, ge=1, le=256)
     #: Requests per second one client may send (token bucket); the rest are dropped, counted.
-    client_rate_hz: float = bounded(500.0, gt=0.0, le=100_000.0)
+    client_rate_hz: float = bounded(200.0, gt=0.0, le=100_000.0)
     #: Requests one client may send in a burst above ``client_rate_hz``.
-    client_burst: int = bounded(100, ge=1, le=100_000)
+    client_burst: int = bounded(50, ge=1, le=100_000)
     #: Seconds between two STATUS= notifications to systemd.
     notify_status_period_s: float = bounded(1.0, gt=0.0, le=60.0)
 

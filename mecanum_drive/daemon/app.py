@@ -58,6 +58,9 @@ log = logging.getLogger(__name__)
 #: flood, a JSON encode) hands the GIL to the control thread within this (Python's default, 5
 #: ms, is half a control period at 100 Hz).
 SWITCH_INTERVAL_S = 0.0005
+#: A health snapshot is reused for this long, s: it costs about 0.5 ms of CPU (and the GIL),
+#: so a client asking for it thousands of times a second must not recompute it each time.
+HEALTH_CACHE_S = 0.02
 #: The control loop must have run a cycle within this after start, s.
 LOOP_START_TIMEOUT_S = 5.0
 #: A loop whose cycle counter has not moved for this long is a runtime fault, s.
@@ -110,6 +113,7 @@ class DaemonBackend:
         if sim is not None:
             topics.add(Topic.TRUTH)
         self._topics = frozenset(topics)
+        self._health_cache: tuple[float, dict[str, Any]] | None = None
 
     def info(self) -> dict[str, Any]:
         return {
@@ -148,11 +152,16 @@ class DaemonBackend:
             return odometry_to_dict(self._odometry.snapshot())
         if topic is Topic.TRUTH:
             return self._truth(full=True)
+        now = time.monotonic()
+        cached = self._health_cache
+        if cached is not None and now - cached[0] < HEALTH_CACHE_S:
+            return dict(cached[1])
         data = self._loop.health().to_dict()
         data["simulate"] = self._sim is not None
         if self._sim is not None:
             data["truth"] = self._truth(full=False)
-        return data
+        self._health_cache = (now, data)
+        return dict(data)
 
     def _truth(self, *, full: bool) -> dict[str, Any]:
         if self._sim is None:  # not offered: the server refuses the topic before this

@@ -1,0 +1,421 @@
+"""The daemon as a separate process (``mecanum-drive run --simulate``), driven through its socket.
+
+Every wait is bounded; timing is judged by the daemon's own counters (missed cycles, cycles run),
+with the tolerance stated where it is used, never by the test's clock.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from firmware_proto.codec import default_codec
+from firmware_proto.messages import BoardAction, BoardControl, CommandMode, WheelCommand
+from mecanum_drive.client import DriveClient, DriveClientError
+from mecanum_drive.recording import read_recording
+
+pytestmark = pytest.mark.integration
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = REPO_ROOT / "config" / "robot.yaml"
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 15.0
+
+
+@dataclass
+class Daemon:
+    proc: subprocess.Popen[bytes]
+    socket_path: Path
+    log_path: Path
+
+    def client(self, timeout_s: float = 2.0) -> DriveClient:
+        return DriveClient(self.socket_path, timeout_s=timeout_s, name="pytest")
+
+    def log(self) -> str:
+        return self.log_path.read_text(encoding="utf-8", errors="replace")
+
+    def terminate(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                pytest.fail(f"daemon ignored SIGTERM for {STOP_TIMEOUT_S:g} s:\n{self.log()}")
+        return self.proc.returncode
+
+
+def _command(socket_path: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "mecanum_drive",
+        "--log-level",
+        "info",
+        "run",
+        "--simulate",
+        "--socket",
+        str(socket_path),
+        *extra,
+    ]
+
+
+def _start(
+    tmp_path: Path, *extra: str, env: dict[str, str] | None = None, name: str = "d"
+) -> Daemon:
+    socket_path = tmp_path / f"{name}.sock"
+    log_path = tmp_path / f"{name}.log"
+    with log_path.open("wb") as log_file:
+        proc = subprocess.Popen(
+            _command(socket_path, *extra),
+            stdout=subprocess.DEVNULL,
+            stderr=log_file,
+            cwd=REPO_ROOT,
+            env={**os.environ, **(env or {})},
+        )
+    daemon = Daemon(proc, socket_path, log_path)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        if proc.poll() is not None:
+            pytest.fail(f"daemon exited with {proc.returncode} during start-up:\n{daemon.log()}")
+        if socket_path.exists():
+            try:
+                with daemon.client() as c:
+                    c.hello()
+                return daemon
+            except DriveClientError:
+                pass
+        if time.monotonic() > deadline:
+            daemon.terminate()
+            pytest.fail(f"daemon did not answer within {START_TIMEOUT_S:g} s:\n{daemon.log()}")
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[Daemon]:
+    d = _start(tmp_path)
+    try:
+        yield d
+    finally:
+        status = d.terminate()
+        assert status == 0, d.log()
+
+
+def _config_file(tmp_path: Path, **daemon_keys: Any) -> Path:
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    data["daemon"].update(daemon_keys)
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _drive_for(client: DriveClient, vx: float, vy: float, wz: float, seconds: float) -> None:
+    """Re-send a twist at 20 Hz (the command timeout is 0.5 s) for ``seconds``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        client.set_twist(vx, vy, wz)
+        client.poll(0.05)
+
+
+def _odometry_x(client: DriveClient) -> float:
+    return float(client.latest["odometry"]["data"]["pose"]["x"])
+
+
+def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
+    with daemon.client() as c:
+        info = c.hello()
+        assert info["simulate"] is True
+        assert "truth" in info["topics"]
+        c.arm()
+        c.wait_state("ACTIVE", timeout_s=5.0)
+        c.subscribe(20.0, ["odometry", "truth"])
+        _drive_for(c, 0.3, 0.0, 0.0, 1.0)
+        x1 = _odometry_x(c)
+        assert x1 > 0.1  # 0.3 m/s for 1 s, less the acceleration ramp
+        truth_x = c.latest["truth"]["data"]["pose"]["x"]
+        assert abs(truth_x - x1) < 0.05
+
+        c.estop()
+        health = c.wait_state("ESTOP", timeout_s=2.0)
+        assert "e-stop" in health["reason"]
+        c.set_twist(0.3, 0.0, 0.0)  # accepted as a setpoint, but nothing moves while latched
+        time.sleep(0.3)
+        assert c.health()["commanded"] == {"vx": 0.0, "vy": 0.0, "wz": 0.0}
+        with pytest.raises(DriveClientError) as info_err:
+            c.set_twist(0.0, 0.0, float("inf"))
+        assert info_err.value.code == "not_finite"
+
+        c.clear_faults()
+        c.wait_state("DISABLED", timeout_s=2.0)
+        c.arm()
+        c.wait_state("ACTIVE", timeout_s=5.0)
+        c.poll(0.2)
+        x2 = _odometry_x(c)
+        _drive_for(c, 0.3, 0.0, 0.0, 1.0)
+        assert _odometry_x(c) > x2 + 0.1  # moving again after re-arming
+        c.set_twist(0.0, 0.0, 0.0)
+        c.reset_odometry(1.0, 2.0, 0.0)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            c.poll(0.1)
+            if abs(_odometry_x(c) - 1.0) < 0.05:
+                break
+        assert abs(_odometry_x(c) - 1.0) < 0.05
+        c.disarm()
+        c.wait_state("DISABLED", timeout_s=2.0)
+
+
+_FLOODER = textwrap.dedent(
+    """
+    import json, socket, sys, time
+    path, seconds, conns = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+    socks = []
+    for _ in range(conns):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        s.connect(path)
+        s.setblocking(False)
+        socks.append(s)
+    packets = [
+        b'{"type": "set_twist", "vx": 0.05, "vy": 0, "wz": 0}',
+        b'{"type": "set_twist", "vx": NaN, "vy": 0, "wz": 0}',
+        b'not json at all',
+        b'{"type": "get_health"}',
+    ]
+    sent = attempts = 0
+    end = time.monotonic() + seconds
+    start = time.monotonic()
+    while time.monotonic() < end:
+        for s in socks:
+            attempts += 1
+            try:
+                s.send(packets[attempts % len(packets)])
+                sent += 1
+            except BlockingIOError:
+                pass
+            try:
+                while True:
+                    s.recv(65536)
+            except BlockingIOError:
+                pass
+    print(json.dumps({"sent": sent, "attempts": attempts, "seconds": time.monotonic() - start}))
+    """
+)
+
+_DRIVER = textwrap.dedent(
+    """
+    import sys, time
+    from mecanum_drive.client import DriveClient
+    with DriveClient(sys.argv[1]) as c:
+        c.set_twist(0.2, 0.0, 0.0)
+        print("driving", flush=True)
+        while True:
+            c.set_twist(0.2, 0.0, 0.0)
+            time.sleep(0.05)
+    """
+)
+
+#: Missed control cycles tolerated during the abuse below: 2 % of the cycles run (at least 5).
+#: Measured: 0 missed over ~500 cycles on a 2-core machine with 4 flooding connections.
+MISSED_FRACTION = 0.02
+MISSED_FLOOR = 5
+
+
+def test_daemon_keeps_time_under_killed_flooding_and_malformed_clients(daemon: Daemon) -> None:
+    with daemon.client() as c:
+        c.arm()
+        c.wait_state("ACTIVE", timeout_s=5.0)
+        before = c.health()
+        t0 = time.monotonic()
+
+        # 1. A client killed while it drives: the daemon zeroes its twist at once.
+        driver = subprocess.Popen(
+            [sys.executable, "-c", _DRIVER, str(daemon.socket_path)],
+            stdout=subprocess.PIPE,
+            cwd=REPO_ROOT,
+        )
+        assert driver.stdout is not None
+        assert driver.stdout.readline().strip() == b"driving"
+        driver.kill()
+        driver.wait(10)
+        deadline = time.monotonic() + 2.0
+        while c.health()["server"]["zeroed_on_disconnect"] < 1:
+            assert time.monotonic() < deadline, "the killed client's twist was not zeroed"
+            time.sleep(0.02)
+
+        phases = {"killed client": c.health()["loop"]["missed_cycles"]}
+        # 2. Malformed messages of every kind, each answered with an error naming the field.
+        raw = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        raw.settimeout(2.0)
+        raw.connect(str(daemon.socket_path))
+        for packet, code in [
+            (b"\x00\xff", "malformed"),
+            (b'{"type": "set_twist", "vx": Infinity, "vy": 0, "wz": 0}', "not_finite"),
+            (b'{"type": "set_twist", "vx": 99, "vy": 0, "wz": 0}', "out_of_range"),
+            (b'{"type": "set_twist", "vx": 0, "vy": 0}', "missing_field"),
+            (b'{"type": "subscribe", "topics": ["gossip"]}', "invalid_value"),
+            (b"{" + b" " * 5000 + b"}", "oversized"),
+        ]:
+            raw.send(packet)
+            reply = json.loads(raw.recv(65536))
+            assert (reply["ok"], reply["error"]["code"]) == (False, code)
+        raw.close()
+
+        phases["malformed"] = c.health()["loop"]["missed_cycles"]
+        # 3. A flood: four connections, non-blocking, for 3 s.
+        flood = subprocess.run(
+            [sys.executable, "-c", _FLOODER, str(daemon.socket_path), "3", "4"],
+            capture_output=True,
+            timeout=30,
+            check=True,
+            cwd=REPO_ROOT,
+        )
+        stats = json.loads(flood.stdout)
+        rate = stats["sent"] / stats["seconds"]
+        assert rate > 1000, f"the flood was too weak to mean anything: {stats}"
+
+        after = c.health()
+        elapsed = time.monotonic() - t0
+        cycles = after["loop"]["cycles"] - before["loop"]["cycles"]
+        missed = after["loop"]["missed_cycles"] - before["loop"]["missed_cycles"]
+        phases["flood"] = after["loop"]["missed_cycles"]
+        print(
+            f"flood {rate:.0f} packets/s delivered ({stats}); {cycles} cycles, {missed} missed; "
+            f"missed so far after each phase {phases} (from {before['loop']['missed_cycles']}); "
+            f"lateness max {after['loop']['lateness_max_s']:.4f} s"
+        )
+        assert missed <= max(MISSED_FLOOR, MISSED_FRACTION * cycles), after["loop"]
+        # Cycles ran on time: at least 90 % of loop_hz over the elapsed time (what "missed"
+        # does not count is a loop that runs slowly without ever being a period late).
+        assert cycles >= 0.9 * after["loop"]["loop_hz"] * elapsed * 0.95
+        assert after["state"] == "ACTIVE", after["reason"]
+        server = after["server"]
+        assert server["rate_limited"] > 0
+        assert server["errors"]["not_finite"] >= 1
+        # The flooder drove too (vx = 0.05): its connections closing zero the twist again,
+        # once a muted connection is read again (within MUTE_S).
+        deadline = time.monotonic() + 2.0
+        while c.health()["server"]["zeroed_on_disconnect"] < 2:
+            assert time.monotonic() < deadline, "the flooder's twist was not zeroed"
+            time.sleep(0.02)
+        assert after["setpoints"]["rejected"] >= 1  # the out-of-range one, refused by the loop
+
+
+def _decode_tx(path: Path) -> list[Any]:
+    codec = default_codec()
+    return [
+        codec.decode(f.arbitration_id, bytes(f.data)) for f in read_recording(path) if not f.is_rx
+    ]
+
+
+def test_daemon_sigterm_sends_zero_then_disarm(tmp_path: Path) -> None:
+    record = tmp_path / "run.log"
+    d = _start(tmp_path, "--record", str(record))
+    try:
+        with d.client() as c:
+            c.arm()
+            c.wait_state("ACTIVE", timeout_s=5.0)
+            _drive_for(c, 0.4, 0.0, 0.0, 0.5)
+            c.set_twist(0.4, 0.0, 0.0)  # still driving when the signal comes
+            d.proc.send_signal(signal.SIGTERM)
+            d.proc.wait(STOP_TIMEOUT_S)
+    finally:
+        status = d.terminate()
+    assert status == 0, d.log()
+    assert "Traceback" not in d.log()
+    sent = _decode_tx(record)
+    commands = [m for m in sent if isinstance(m, WheelCommand)]
+    assert any(m.mode is CommandMode.VELOCITY and m.velocity_radps != 0.0 for m in commands)
+    last = sent[-1]
+    assert isinstance(last, BoardControl)
+    assert last.action is BoardAction.DISARM
+    # Before the DISARM: at least control.shutdown_zero_cycles (5) cycles of four zero commands.
+    tail = sent[-1 - 5 * 4 : -1]
+    assert all(
+        isinstance(m, WheelCommand) and m.velocity_radps == 0.0 and m.mode is CommandMode.HOLD
+        for m in tail
+    ), tail
+    assert "sent zero commands and DISARM" in d.log()
+
+
+def test_daemon_socket_has_the_default_mode(daemon: Daemon) -> None:
+    assert stat.S_IMODE(daemon.socket_path.stat().st_mode) == 0o660
+
+
+def test_daemon_socket_honours_another_mode(tmp_path: Path) -> None:
+    d = _start(tmp_path, "--config", str(_config_file(tmp_path, socket_mode="0600")))
+    try:
+        assert stat.S_IMODE(d.socket_path.stat().st_mode) == 0o600
+    finally:
+        assert d.terminate() == 0
+    assert not d.socket_path.exists()  # removed on shutdown
+
+
+@pytest.mark.parametrize(
+    ("keys", "extra", "expected"),
+    [
+        ({"socket_mode": "999"}, (), "daemon.socket_mode"),
+        ({"telemetry_hz": 1000.0}, (), "daemon.telemetry_hz"),
+        ({"bogus_key": 1}, (), "daemon.bogus_key"),
+        ({}, ("--socket", "/nonexistent-dir/drive.sock"), "daemon.socket_path"),
+    ],
+)
+def test_daemon_config_error_exits_78_without_traceback(
+    tmp_path: Path, keys: dict[str, Any], extra: tuple[str, ...], expected: str
+) -> None:
+    config = _config_file(tmp_path, **keys)
+    cmd = [
+        sys.executable,
+        "-m",
+        "mecanum_drive",
+        "run",
+        "--simulate",
+        "--config",
+        str(config),
+        "--socket",
+        str(tmp_path / "d.sock"),
+        *extra,
+    ]
+    result = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=60, check=False, cwd=REPO_ROOT
+    )
+    assert result.returncode == 78, result.stderr
+    assert expected in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_daemon_notifies_systemd(tmp_path: Path) -> None:
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify_path = tmp_path / "notify"
+    notify.bind(str(notify_path))
+    notify.settimeout(15.0)
+    # A 0.4 s watchdog: WATCHDOG=1 every 0.2 s while cycles advance.
+    env = {"NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "400000"}
+    d = _start(tmp_path, env=env)
+    try:
+        messages = [notify.recv(4096).decode()]
+        assert messages[0].startswith("READY=1\nSTATUS=")
+        for _ in range(3):
+            messages.append(notify.recv(4096).decode())
+        assert messages.count("WATCHDOG=1") >= 2
+    finally:
+        assert d.terminate() == 0
+    while True:
+        message = notify.recv(4096).decode()
+        if message.startswith("STOPPING=1"):
+            break
+    notify.close()
