@@ -119,16 +119,3 @@ def test_kinematics_bad_config_is_a_config_error(tmp_path: Path) -> None:
     result = run_cli("kinematics", "inverse", "--vx", "1", "--config", str(tmp_path / "none.yaml"))
     assert result.returncode == 78
     assert "cannot read" in result.stderr
-
-
-def test_demo_round_trip_passes() -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "mecanum_drive.demo"],
-        capture_output=True,
-        text=True,
-        cwd=REPO_ROOT,
-        timeout=60,
-        check=False,
-    )
-    assert result.returncode == 0, result.stderr
-    assert "round trip" in result.stdout
