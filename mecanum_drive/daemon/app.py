@@ -25,6 +25,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import select
 import signal
 import sys
 import threading
@@ -197,7 +198,10 @@ class Daemon:
         self.cfg = cfg
         self.settings = settings
         self.notifier = notifier if notifier is not None else SystemdNotifier()
-        self.should_exit = threading.Event()
+        # A plain flag and a self-pipe, never a lock: a signal handler that takes a lock the
+        # interrupted main thread holds (threading.Event.set inside Event.wait) deadlocks.
+        self._exit_requested = False
+        self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self.signals_received: list[int] = []
         self.sim: SimRunner | None = None
         self.recorder: TrafficRecorder | None = None
@@ -219,11 +223,30 @@ class Daemon:
         with self.capture_signals():
             try:
                 self.startup()
-                if not self.should_exit.is_set():
+                if not self._exit_requested:
                     self.main_loop()
             finally:
                 self.shutdown()
         return 0
+
+    @property
+    def should_exit(self) -> bool:
+        """True once a signal (or :meth:`request_exit`) asked the daemon to stop."""
+        return self._exit_requested
+
+    def _wait_for_exit(self, timeout_s: float) -> bool:
+        """Sleep up to ``timeout_s``, woken early by :meth:`request_exit`; True: exit now."""
+        if not self._exit_requested:
+            select.select([self._wake_r], [], [], timeout_s)
+            with contextlib.suppress(OSError):
+                os.read(self._wake_r, 64)
+        return self._exit_requested
+
+    def request_exit(self) -> None:
+        """Ask the main loop to stop (async-signal-safe: no lock, one ``write``)."""
+        self._exit_requested = True
+        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
+            os.write(self._wake_w, b"\0")
 
     @contextlib.contextmanager
     def capture_signals(self) -> Iterator[None]:
@@ -242,7 +265,7 @@ class Daemon:
         """Signal handler: ask the main loop to stop (safe shutdown follows)."""
         del frame
         self.signals_received.append(signum)
-        self.should_exit.set()
+        self.request_exit()
 
     def startup(self) -> None:
         """Bring everything up, in the order of the module docstring."""
@@ -341,7 +364,7 @@ class Daemon:
         pet_cycles = -1
         waits = [SUPERVISE_PERIOD_S, status_every_s] + ([pet_every_s] if pet_every_s else [])
         period = min(waits)
-        while not self.should_exit.wait(period):
+        while not self._wait_for_exit(period):
             now = time.monotonic()
             if self.sim is not None:
                 self.sim.check()
@@ -388,6 +411,9 @@ class Daemon:
             except Exception:
                 log.exception("shutdown: stopping the %s failed", name)
         self.notifier.close()
+        for fd in (self._wake_r, self._wake_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
