@@ -44,6 +44,7 @@ def _tx(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
 
 
+@pytest.mark.integration  # threads: two producers and the recorder's writer
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
 def test_recorder_writes_frames_from_two_threads(tmp_path: Path, suffix: str) -> None:
     path = tmp_path / f"traffic{suffix}"
@@ -158,6 +159,7 @@ def _record(path: Path, frames: list[can.Message]) -> None:
     recorder.close()
 
 
+@pytest.mark.integration  # the recorder's writer thread makes the input file
 def test_replay_command_writes_csv_and_json(
     tmp_path: Path, robot_config: RobotConfig, capsys: pytest.CaptureFixture[str]
 ) -> None:
