@@ -192,6 +192,7 @@ class WheelBoard:
     :param feedback_jitter_s: each feedback frame is delayed by a uniform ``[0, jitter)``, s.
     :param max_speed_radps: the board's own clamp on commanded speeds, rad/s.
     :param firmware_version: ``(major, minor)`` reported in the status.
+    :param readings: the healthy sensor readings of the status (voltage, temperature).
     """
 
     def __init__(
@@ -227,14 +228,13 @@ class WheelBoard:
             codec.frame_id(BoardControl, node_id),
             codec.frame_id(BoardControl, None),
         }
-        self._control_checker = AliveCounterChecker()
         # Fault-injection state (survives a reboot: it is the environment, not the firmware).
         self._causes: dict[FaultFlags, int] = {}  # flag -> number of active causes
         self._silenced: list[tuple[object, FrameSelection]] = []
         self._corruptions: list[_Corruption] = []
         self._tx_latency: list[tuple[object, float]] = []
         self._rx_latency: list[tuple[object, float]] = []
-        self._corruption_tokens: dict[int, _Corruption] = {}
+        self._corruption_tokens: dict[object, _Corruption] = {}
         self._jitter_pool: list[float] = []
         self._now_s: float | None = None
         self._reset_firmware(0.0)
@@ -389,10 +389,10 @@ class WheelBoard:
             raise ValueError(f"corruption kind must be 'crc' or 'length', got {kind!r}")
         corruption = _Corruption(kind, frames, count, on_exhausted)
         self._corruptions.append(corruption)
-        self._corruption_tokens[id(token)] = corruption
+        self._corruption_tokens[token] = corruption
 
     def uncorrupt(self, token: object) -> None:
-        corruption = self._corruption_tokens.pop(id(token), None)
+        corruption = self._corruption_tokens.pop(token, None)
         self._corruptions = [c for c in self._corruptions if c is not corruption]
 
     def add_latency(self, token: object, latency_s: float, *, rx: bool, tx: bool) -> None:

@@ -52,8 +52,8 @@ log = logging.getLogger(__name__)
 #: Longest interval over which the ground truth takes the wheel speeds as constant, s.
 TRUTH_STEP_S = 0.001
 _CHUNK_MAX_S = TRUTH_STEP_S * (1.0 + 1e-6)
-#: Firmware version the simulated boards report (major = protocol version of the DBC).
-SIM_FIRMWARE_VERSION = (1, 0)
+#: Firmware release the simulated boards report (the major is the DBC's ProtocolVersion).
+SIM_FIRMWARE_MINOR = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,7 +169,7 @@ class SimulatedRobot:
                     cfg.sim.feedback_jitter_s, 0.5 * cfg.firmware.feedback_period_s
                 ),
                 max_speed_radps=cfg.sim.max_wheel_speed_radps,
-                firmware_version=SIM_FIRMWARE_VERSION,
+                firmware_version=(self.codec.protocol_version, SIM_FIRMWARE_MINOR),
             )
         self._board_list = [self._boards[w] for w in WHEEL_ORDER]
         self._imu: ImuSensor | None = None
