@@ -81,7 +81,7 @@ def test_sim_cli_stops_cleanly_on_signals(tmp_path: Path, sig: signal.Signals, s
                 break
             assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
             time.sleep(0.05)
-        time.sleep(1.2)  # at least one flush of the truth log
+        time.sleep(1.2)  # about 100 truth lines
         proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=10)
     finally:

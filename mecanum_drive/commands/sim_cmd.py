@@ -167,7 +167,6 @@ def _supervise(
     end = start + duration_s if duration_s is not None else float("inf")
     next_sample = start
     next_progress = start + _PROGRESS_EVERY_S
-    lines = 0
     while not stop.is_set():
         now = time.monotonic()
         if now >= end:
@@ -177,10 +176,9 @@ def _supervise(
             sample = runner.truth()
             record = sample.as_dict()
             record["elapsed_s"] = sample.time_s - start
+            # One whole line per write, flushed: readers follow the file while it grows.
             truth_file.write(json.dumps(record, separators=(",", ":")) + "\n")
-            lines += 1
-            if lines % 100 == 0:
-                truth_file.flush()
+            truth_file.flush()
             next_sample += period
             if next_sample <= now:  # fell behind: skip samples, keep the phase
                 next_sample += period * (int((now - next_sample) / period) + 1)
