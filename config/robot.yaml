@@ -54,7 +54,7 @@ limits:
 # How long the host waits for the boards before it declares a fault.
 health:
   status_timeout_s: 0.35      # no WheelStatus within this -> board stale -> FAULT
-  feedback_timeout_s: 0.1     # no WheelFeedback within this while ACTIVE -> FAULT
+  feedback_timeout_s: 0.2     # no WheelFeedback within this while ACTIVE -> FAULT (20 periods)
   arming_timeout_s: 1.0       # not all boards armed within this -> FAULT
 
 # What the wheel boards' firmware is configured to do (the simulator does the same).

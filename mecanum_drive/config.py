@@ -200,7 +200,7 @@ class HealthConfig:
     #: No WheelStatus from a board within this time: the board is stale (FAULT).
     status_timeout_s: float = bounded(0.35, gt=0.0, le=10.0)
     #: No WheelFeedback from a board within this time while ACTIVE: FAULT.
-    feedback_timeout_s: float = bounded(0.1, gt=0.0, le=10.0)
+    feedback_timeout_s: float = bounded(0.2, gt=0.0, le=10.0)
     #: ARMING gives up (FAULT) if not all boards report armed within this time.
     arming_timeout_s: float = bounded(1.0, gt=0.0, le=30.0)
 

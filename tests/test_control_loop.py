@@ -185,14 +185,16 @@ def test_loop_thread_keeps_its_rate(robot_config: RobotConfig) -> None:
 
     hw.snapshot = snapshot  # type: ignore[method-assign]
     loop = DriveLoop(robot_config, hw, realtime=False)
+    started = time.monotonic()
     loop.start()
     time.sleep(0.5)
+    periods = (time.monotonic() - started) * robot_config.control.loop_hz
     loop.stop()
     health = loop.health()
-    # 100 Hz for 0.5 s: 50 periods.  On a loaded machine cycles may be missed, but every period
-    # is accounted for: run or counted as missed (and the loop never bursts to catch up).
-    assert 20 <= health.loop.cycles <= 55
-    assert 45 <= health.loop.cycles + health.loop.missed_cycles <= 56
+    # 100 Hz for about 0.5 s.  On a loaded machine cycles may be missed, but every period is
+    # accounted for: run or counted as missed, and the loop never bursts to catch up.
+    assert health.loop.cycles >= 20
+    assert periods - 4 <= health.loop.cycles + health.loop.missed_cycles <= periods + 2
     assert health.loop.lateness_p50_s < 0.010
 
 
