@@ -243,7 +243,13 @@ class CanDriveHardware:
         for message in messages:
             try:
                 arbitration_id, data = self._codec.encode(message)
-                frame = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+                frame = can.Message(
+                    arbitration_id=arbitration_id,
+                    data=data,
+                    is_extended_id=False,
+                    is_rx=False,
+                    timestamp=time.time(),  # a log stamp only, as the bus stamps rx frames
+                )
                 self._bus.send(frame, timeout=0.0)
             except Exception as exc:  # ENOBUFS, link down, bus-off, encode error: drop, count
                 tx.send_errors += 1
