@@ -50,7 +50,12 @@ def test_client_requests_reach_the_drive(served: tuple[str, FakeBackend]) -> Non
         drive.reset_odometry(1.0, 2.0, 0.5)
         drive.reset_odometry()
         assert drive.health()["state"] == "DISABLED"
-    assert backend.twists == [(0.2, 0.1, -0.3)]
+    # The client set a twist and then disconnected: the server zeroes a vanished client's twist
+    # (asynchronously, once it sees the hang-up).
+    deadline = time.monotonic() + 2.0
+    while len(backend.twists) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert backend.twists == [(0.2, 0.1, -0.3), (0.0, 0.0, 0.0)]
     assert backend.commands == [Command.ARM, Command.DISARM, Command.ESTOP, Command.CLEAR_FAULTS]
     assert backend.resets == [(1.0, 2.0, 0.5), (0.0, 0.0, 0.0)]
 
