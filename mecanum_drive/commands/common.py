@@ -20,6 +20,14 @@ def finite_float(text: str) -> float:
     return value
 
 
+def positive_float(text: str) -> float:
+    """argparse type: a finite float > 0."""
+    value = finite_float(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
 def add_config_option(parser: argparse.ArgumentParser) -> None:
     """``--config FILE`` (default: config/robot.yaml)."""
     parser.add_argument(

@@ -18,7 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from mecanum_drive.cli import EXIT_USAGE
-from mecanum_drive.commands.common import add_bus_options, add_config_option, load_with_overrides
+from mecanum_drive.commands.common import (
+    add_bus_options,
+    add_config_option,
+    load_with_overrides,
+    positive_float,
+)
 from mecanum_drive.config import RobotConfig
 
 _DESCRIPTION = """\
@@ -31,15 +36,6 @@ key and it moves, release it and it stops.
 By default the jog talks to the running daemon (mecanum-drive run) over its socket.  With
 --direct it runs its own control loop on the CAN bus instead.  Only one program may own the
 bus: --direct is refused while a daemon answers on the socket."""
-
-
-def _positive(text: str) -> float:
-    from mecanum_drive.commands.common import finite_float
-
-    value = finite_float(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
 
 
 def register(subparsers: Any) -> None:
@@ -76,14 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_options(parser)
     parser.add_argument(
         "--deadman-timeout",
-        type=_positive,
+        type=positive_float,
         metavar="S",
         help="stop this long after a new key (default jog.deadman_timeout_s; must exceed "
         "your terminal's key-repeat delay)",
     )
     parser.add_argument(
         "--repeat-timeout",
-        type=_positive,
+        type=positive_float,
         metavar="S",
         help="stop this long after the last repeat of a held key (default jog.repeat_timeout_s)",
     )

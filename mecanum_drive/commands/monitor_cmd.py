@@ -28,19 +28,12 @@ from mecanum_drive.cli import EXIT_OK, EXIT_RUNTIME_FAULT
 from mecanum_drive.commands.common import (
     add_bus_options,
     add_config_option,
-    finite_float,
     load_with_overrides,
+    positive_float,
 )
 
 #: ``--once`` listening window when ``--duration`` is not given, s.
 DEFAULT_ONCE_DURATION_S = 1.0
-
-
-def _positive(text: str) -> float:
-    value = finite_float(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
 
 
 def register(subparsers: Any) -> None:
@@ -59,19 +52,19 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--duration",
-        type=_positive,
+        type=positive_float,
         metavar="S",
         help=f"listening time (default with --once: {DEFAULT_ONCE_DURATION_S:g} s; live: "
         "until Ctrl-C)",
     )
     parser.add_argument(
         "--window",
-        type=_positive,
+        type=positive_float,
         metavar="S",
         help="rate window, s (default 2; with --once the whole --duration)",
     )
     parser.add_argument(
-        "--refresh", type=_positive, default=4.0, metavar="HZ", help="live redraws per second"
+        "--refresh", type=positive_float, default=4.0, metavar="HZ", help="live redraws per second"
     )
     parser.add_argument("--json", action="store_true", help="with --once: print JSON rows")
     parser.add_argument(
