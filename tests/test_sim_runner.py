@@ -32,6 +32,7 @@ from test_sim_frames import (
 
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.errors import DriveError
+from mecanum_drive.sim.board import Frame
 from mecanum_drive.sim.faults import SilenceFrames
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
@@ -291,3 +292,28 @@ def test_runner_scenario_reboot_is_seen_on_the_bus(
         assert time.monotonic() - before > 0.1
         assert [r.event for r in robot.fault_log] == ["start"]
         sim.check()
+
+
+class _SlowRobot(SimulatedRobot):
+    """A robot whose every step takes 3 ms: the 1 kHz loop is always behind its deadline."""
+
+    def step(self, now_s: float, *, coalesce: bool = False) -> list[Frame]:
+        time.sleep(0.003)
+        return super().step(now_s, coalesce=coalesce)
+
+
+def test_runner_that_cannot_keep_up_still_receives(
+    robot_config: RobotConfig, channel: str, host: can.BusABC
+) -> None:
+    node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
+    with SimRunner.open(_SlowRobot(robot_config), interface="virtual", channel=channel) as sim:
+        wait_for(host, lambda m: is_status(m.arbitration_id))
+        counter = [0]
+
+        def keep_sending() -> None:
+            send(host, board_control(ARM, counter[0], node))
+            counter[0] = (counter[0] + 1) % 16
+
+        wait_for(host, status_of(node, lambda s: s.state == ARMED), between=keep_sending)
+        assert sim.stats.overruns > 0  # it really was behind
+        assert sim.stats.frames_received > 0

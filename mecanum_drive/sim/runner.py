@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 
 #: Seconds between two log lines about the same kind of bus error.
 _LOG_EVERY_S = 5.0
+#: Frames taken from the bus per iteration once the loop is past its deadline.
+_MAX_LATE_READS = 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,17 +227,23 @@ class SimRunner:
         while not self._stop.is_set():
             with self._lock:
                 wake = min(next_tick, robot.next_event_s())
-            # Receive until the deadline; every frame reaches the robot at its arrival time.
+            # Receive until the deadline; every frame reaches the robot at its arrival time.  Past
+            # the deadline (a loop that cannot keep up) still take what is waiting, a bounded
+            # number of frames, so that commands are never starved by a late loop.
+            late_reads = 0
             while True:
                 timeout = wake - monotonic()
                 if timeout <= 0.0:
-                    break
+                    if late_reads >= _MAX_LATE_READS:
+                        break
+                    late_reads += 1
+                    timeout = 0.0
                 try:
                     msg = self.bus.recv(timeout)
                 except can.CanError as exc:
                     receive_errors += 1
                     self._log_throttled("recv", "CAN receive error: %s", exc)
-                    time.sleep(min(max(timeout, 0.0), period))
+                    time.sleep(min(timeout, period))
                     continue
                 if msg is None:
                     break
