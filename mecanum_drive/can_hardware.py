@@ -18,8 +18,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
-from firmware_proto.codec import Codec, default_codec
 
+from firmware_proto.codec import Codec, default_codec
 from firmware_proto.counter import AliveCounterChecker, CounterStatus
 from firmware_proto.errors import ProtocolError
 from firmware_proto.messages import ImuYawRate, Message, WheelFeedback, WheelStatus
