@@ -79,10 +79,23 @@ class Feeder:
         self._thread.join()
 
 
+def tolerant(robot_config: RobotConfig, channel: str) -> RobotConfig:
+    """The default config on a virtual channel, with the boards' own command timeout at 0.3 s.
+
+    These tests share a 2-core machine with the simulator's 1 kHz thread; a loop starved for
+    more than 100 ms (the default) would rightly trip a board's watchdog, which is not what
+    they test (tests/test_sim_board.py does).
+    """
+    return robot_config.replace(
+        can=CanConfig("virtual", channel, 500_000),
+        firmware=replace(robot_config.firmware, command_timeout_s=0.3),
+    )
+
+
 @pytest.fixture
 def rig(robot_config: RobotConfig) -> Iterator[Rig]:
-    channel = f"drive-it-{next(_channels)}"
-    cfg = robot_config.replace(can=CanConfig("virtual", channel, 500_000))
+    cfg = tolerant(robot_config, f"drive-it-{next(_channels)}")
+    channel = cfg.can.channel
     sim = SimRunner.open(
         SimulatedRobot(cfg), interface="virtual", channel=channel, receive_own_messages=False
     )
@@ -214,8 +227,8 @@ def test_nan_setpoints_never_produce_a_frame(rig: Rig) -> None:
 
 
 def test_shutdown_sends_zero_then_disarm(robot_config: RobotConfig) -> None:
-    channel = f"drive-it-{next(_channels)}"
-    cfg = robot_config.replace(can=CanConfig("virtual", channel, 500_000))
+    cfg = tolerant(robot_config, f"drive-it-{next(_channels)}")
+    channel = cfg.can.channel
     sim = SimRunner.open(
         SimulatedRobot(cfg), interface="virtual", channel=channel, receive_own_messages=False
     )
@@ -276,10 +289,12 @@ def test_odometry_in_the_loop_meets_the_clean_course_target(robot_config: RobotC
     from mecanum_drive.daemon.odometry_feed import OdometryFeed
     from mecanum_drive.odometry import Odometry
 
-    channel = f"drive-it-{next(_channels)}"
-    cfg = robot_config.replace(can=CanConfig("virtual", channel, 500_000))
+    cfg = tolerant(robot_config, f"drive-it-{next(_channels)}")
     sim = SimRunner.open(
-        SimulatedRobot(cfg), interface="virtual", channel=channel, receive_own_messages=False
+        SimulatedRobot(cfg),
+        interface="virtual",
+        channel=cfg.can.channel,
+        receive_own_messages=False,
     )
     sim.start()
     feed = OdometryFeed(Odometry.from_config(cfg))
