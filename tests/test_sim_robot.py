@@ -332,3 +332,42 @@ def test_robot_has_no_imu_unless_configured(cfg: RobotConfig) -> None:
     frames = robot.step(0.5)
     assert cfg.firmware.imu_period_s is None
     assert not [f for f in frames if f.arbitration_id == IMU_YAW_RATE_ID]
+
+
+def test_robot_step_at_a_due_time_sends_what_is_due(cfg: RobotConfig) -> None:
+    robot = SimulatedRobot(cfg)
+    robot.start(0.0)
+    first = robot.step(0.0)  # the first status of every board is due at power-up
+    assert sorted(f.arbitration_id for f in first) == [0x30, 0x31, 0x32, 0x33]
+    due = robot.next_event_s()
+    assert 0.0 < due < cfg.sim.feedback_jitter_s  # the first (jittered) feedback
+    assert robot.step(due)
+
+
+def test_robot_stepped_only_at_its_events_sends_the_same_frames(cfg: RobotConfig) -> None:
+    # What SimRunner does when nothing is due: nothing.  The frames must not depend on it.
+    commands = [(0.001, board_control(ARM, 0, None))] + [
+        (0.01 * k, wheel_command(node, 3.0 + 0.5 * node, k % 16))
+        for k in range(1, 60)
+        for node in range(4)
+    ]
+
+    def run(at_events: bool) -> list[tuple[int, bytes]]:
+        robot = SimulatedRobot(cfg)
+        robot.start(0.0)
+        out: list[tuple[int, bytes]] = []
+        pending = list(commands)
+        t = 0.0
+        while t < 0.8:
+            t_cmd = pending[0][0] if pending else math.inf
+            t_next = robot.next_event_s() if at_events else t + 0.0005
+            t = max(min(t_next, t_cmd, 0.8), robot.now_s)
+            out.extend((f.arbitration_id, f.data) for f in robot.step(t))
+            while pending and pending[0][0] <= t:
+                robot.receive(t, *pending.pop(0)[1])
+        out.extend((f.arbitration_id, f.data) for f in robot.step(0.8))
+        return out
+
+    fine, lazy = run(at_events=False), run(at_events=True)
+    assert len(fine) > 4 * 80
+    assert lazy == fine

@@ -73,8 +73,8 @@ log = logging.getLogger(__name__)
 
 #: Timers due within this much of ``now_s`` fire (absorbs float rounding of slot times), s.
 _TIME_EPS_S = 1e-9
-#: Longest motor integration step while the stop ramp changes the target, s.
-_RAMP_SUBSTEP_S = 0.001
+#: Period of the firmware's speed loop, which steps the stop ramp down, s.
+_RAMP_TICK_S = 0.001
 #: Rejected WheelCommand frames in a row that latch BAD_COMMAND_FRAMES (README, Frame checks).
 BAD_FRAMES_IN_A_ROW = 3
 #: Faults that stop the motor at once instead of by the stop ramp (README, Faults).
@@ -326,6 +326,13 @@ class WheelBoard:
     def target_radps(self) -> float:
         return self._target_radps
 
+    def is_steady(self) -> bool:
+        """True when the motor turns at an exactly constant speed until the board's next event
+        (no stop ramp running, the speed settled on the target)."""
+        if self._state is not BoardState.ARMED and self._target_radps != 0.0:
+            return False  # the stop ramp runs
+        return self.motor.settled(self._target_radps)
+
     @property
     def is_down(self) -> bool:
         """True while rebooting."""
@@ -476,20 +483,29 @@ class WheelBoard:
             self._service(event_s)
 
     def _integrate(self, t_s: float) -> None:
-        """Motor from the board's time to ``t_s`` (sub-stepped while the stop ramp runs)."""
+        """Motor from the board's time to ``t_s``.
+
+        The stop ramp runs in the firmware's speed loop: the target steps down by
+        ``stop_deceleration * tick`` at every tick of a fixed grid from power-up (``_RAMP_TICK_S``),
+        so the result does not depend on how the caller slices time.
+        """
         assert self._now_s is not None
         while t_s > self._now_s:
-            dt = t_s - self._now_s
-            ramping = self._state is not BoardState.ARMED and self._target_radps != 0.0
-            if ramping:
-                dt = min(dt, _RAMP_SUBSTEP_S)
-                step = self._fw.stop_deceleration_radps2 * dt
-                if abs(self._target_radps) <= step:
+            if self._state is BoardState.ARMED or self._target_radps == 0.0:
+                self.motor.step(self._target_radps, t_s - self._now_s)
+                self._now_s = t_s
+                return
+            k = math.floor((self._now_s - self._origin_s) / _RAMP_TICK_S + 1e-6) + 1
+            tick = self._origin_s + k * _RAMP_TICK_S
+            end = min(t_s, tick)
+            self.motor.step(self._target_radps, end - self._now_s)
+            self._now_s = end
+            if tick - end <= _TIME_EPS_S:  # a tick of the speed loop: the ramp steps down
+                decrement = self._fw.stop_deceleration_radps2 * _RAMP_TICK_S
+                if abs(self._target_radps) <= decrement:
                     self._target_radps = 0.0
                 else:
-                    self._target_radps -= math.copysign(step, self._target_radps)
-            self.motor.step(self._target_radps, dt)
-            self._now_s = self._now_s + dt if ramping else t_s
+                    self._target_radps -= math.copysign(decrement, self._target_radps)
 
     def _service(self, t_s: float) -> None:
         """Everything due at ``t_s`` (the board has been integrated to ``t_s``)."""

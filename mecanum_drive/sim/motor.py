@@ -29,6 +29,10 @@ import numpy as np
 
 from mecanum_drive.config import SimConfig, WheelConfig
 
+#: A speed this close to its target is snapped onto it (rad/s): the exponential would take
+#: forever to get there exactly; the angle error is below 1e-12 rad per second.
+SETTLED_RADPS = 1e-12
+
 
 @dataclass(frozen=True, slots=True)
 class MotorParams:
@@ -125,6 +129,12 @@ class Motor:
         """True accumulated wheel angle since power-up, rad (board sign)."""
         return self._angle_rad
 
+    def settled(self, target_radps: float) -> bool:
+        """True when the speed equals ``target_radps`` (clamped to the limit) exactly: stepping
+        towards it keeps the speed constant."""
+        limit = self._params.max_speed_radps
+        return self._velocity_radps == min(max(target_radps, -limit), limit)
+
     @property
     def encoder_frozen(self) -> bool:
         """True while the encoder is frozen."""
@@ -146,6 +156,8 @@ class Motor:
         target = min(max(target_radps, -p.max_speed_radps), p.max_speed_radps)
         omega0 = self._velocity_radps
         omega, travelled = _respond(omega0, target, dt_s, p.time_constant_s, p.max_accel_radps2)
+        if abs(target - omega) <= SETTLED_RADPS:
+            omega = target  # settled: from here on the speed is exactly constant
         self._velocity_radps = omega
         self._accel_radps2 = (omega - omega0) / dt_s
         self._angle_rad += travelled

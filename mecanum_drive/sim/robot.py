@@ -184,6 +184,9 @@ class SimulatedRobot:
         self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
         self._frozen: dict[Wheel, int] = dict.fromkeys(WHEEL_ORDER, 0)
         self._fraction = np.ones(len(WHEEL_ORDER))
+        #: Board angle -> ground angle of each wheel: direction times ground fraction.
+        self._ground_gain = [float(d) for d in self._direction]
+        self._forward_rows = [[float(x) for x in row] for row in self.kinematics.forward_matrix]
         self._pose = Pose2D.origin()
         self._distance_m = 0.0
         self._now_s: float | None = None
@@ -232,6 +235,11 @@ class SimulatedRobot:
         for event in self._pending_events:
             self.schedule(event.fault, now_s + event.at_s)
         self._pending_events.clear()
+
+    def advance(self, now_s: float) -> None:
+        """Integrate to ``now_s`` without collecting frames (the next :meth:`step` returns those
+        that fell due meanwhile): for reading :meth:`truth` at a given time."""
+        self._advance(now_s)
 
     def step(self, now_s: float, *, coalesce: bool = False) -> list[Frame]:
         """Advance to ``now_s`` and return the frames the boards send by then, in time order.
@@ -351,14 +359,23 @@ class SimulatedRobot:
             raise ValueError(f"time went back from {self._now_s} to {now_s}")
         while True:
             self._run_due_events()
+            if self.next_event_s() <= self._now_s:
+                self._move_to(self._now_s)  # service what is due at this very instant
             if self._now_s >= now_s:
                 return
-            # (A hair of tolerance: k * 1 ms steps must not split into 1 ms + 1e-19 s.)
-            t_next = now_s if now_s - self._now_s <= _CHUNK_MAX_S else self._now_s + TRUTH_STEP_S
-            if self._events:
-                t_next = min(t_next, max(self._events[0][0], self._now_s))
-            if self._imu is not None:
-                t_next = min(t_next, max(self._imu.next_event_s(), self._now_s))
+            soonest = self.next_event_s()
+            if soonest <= self._now_s:  # (never expected: a timer that does not move on)
+                soonest = self._now_s + TRUTH_STEP_S
+            if all(board.is_steady() for board in self._board_list):
+                # Every wheel at a constant speed until the next event anywhere: one interval,
+                # exact however long (a wheel stays steady until an event changes its target).
+                t_next = min(now_s, soonest)
+            else:
+                # (A hair of tolerance: k * 1 ms steps must not split into 1 ms + 1e-19 s.)
+                t_next = (
+                    now_s if now_s - self._now_s <= _CHUNK_MAX_S else self._now_s + TRUTH_STEP_S
+                )
+                t_next = min(t_next, soonest)
             self._move_to(t_next)
 
     def _run_due_events(self) -> None:
@@ -380,14 +397,18 @@ class SimulatedRobot:
         for board in self._board_list:
             self._outbox.extend(board.step(t_s))
         if dt > 0.0:
-            travelled = np.array(
-                [b.motor.angle_rad - a for b, a in zip(self._board_list, before, strict=True)]
+            # Mean ground speed of each wheel over the interval, then T+ (plain floats: numpy
+            # costs more than it saves on a 3 x 4 product, at 1 kHz).
+            ground = [
+                (b.motor.angle_rad - a) * k / dt
+                for b, a, k in zip(self._board_list, before, self._ground_gain, strict=True)
+            ]
+            vx, vy, wz = (
+                sum(f * g for f, g in zip(row, ground, strict=True)) for row in self._forward_rows
             )
-            ground = travelled * self._direction * self._fraction / dt
-            vx, vy, wz = self.kinematics.forward_array(ground)
-            twist = Twist(float(vx), float(vy), float(wz))
+            twist = Twist(vx, vy, wz)
             self._pose = integrate(self._pose, twist, dt)
-            self._distance_m += math.hypot(twist.vx, twist.vy) * dt
+            self._distance_m += math.hypot(vx, vy) * dt
         self._now_s = t_s
         if self._imu is not None and self._imu.next_event_s() <= t_s:
             # The gyro measures the instantaneous yaw rate over the ground.
@@ -473,3 +494,6 @@ class SimulatedRobot:
         # Overlapping slips: the worst one wins.
         fraction = min((f for _, f in self._slips[wheel]), default=1.0)
         self._fraction[WHEEL_ORDER.index(wheel)] = fraction
+        self._ground_gain = [
+            float(d * f) for d, f in zip(self._direction, self._fraction, strict=True)
+        ]

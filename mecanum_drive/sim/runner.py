@@ -26,6 +26,7 @@ from typing import Any
 import can
 
 from mecanum_drive.errors import DriveError
+from mecanum_drive.sim.board import Frame
 from mecanum_drive.sim.robot import SimulatedRobot, TruthSample
 
 log = logging.getLogger(__name__)
@@ -177,14 +178,18 @@ class SimRunner:
 
     @contextlib.contextmanager
     def locked(self) -> Iterator[SimulatedRobot]:
-        """The robot, held still (between two ticks) for the duration of the ``with`` block:
-        inject faults, read boards.  Keep the block short."""
+        """The robot, brought up to now and held still for the ``with`` block (the runner's
+        thread waits): inject faults (they apply now), read boards.  Keep the block short."""
         with self._lock:
+            if self.robot.started:
+                self.robot.advance(time.monotonic())
             yield self.robot
 
     def truth(self) -> TruthSample:
-        """The robot's ground truth now (``time_s`` is monotonic seconds)."""
+        """The robot's ground truth now (``time_s`` is monotonic seconds, read now)."""
         with self._lock:
+            if self.robot.started:
+                self.robot.advance(time.monotonic())
             return self.robot.truth()
 
     @property
@@ -253,13 +258,15 @@ class SimRunner:
                 with self._lock:
                     robot.receive(monotonic(), msg.arbitration_id, bytes(msg.data))
                     wake = min(wake, robot.next_event_s())
-            now = monotonic()
-            late = now - wake
-            max_late = max(max_late, late)
-            with self._lock:
-                # A short stall: send what fell due (a few frames back to back, counters without
-                # gaps); a long one (the process was stopped): only the newest frame of each id.
-                frames = robot.step(now, coalesce=late > self._max_backlog_s)
+            with self._lock:  # (the clock is read under the lock: truth() advances the robot too)
+                now = monotonic()
+                late = now - wake
+                max_late = max(max_late, late)
+                frames: list[Frame] = []
+                if robot.next_event_s() <= now:  # nothing due: the robot integrates lazily
+                    # A short stall: send what fell due (a few frames back to back, counters
+                    # without gaps); a long one (process stopped): the newest frame of each id.
+                    frames = robot.step(now, coalesce=late > self._max_backlog_s)
             for arbitration_id, data in frames:
                 try:
                     self.bus.send(
