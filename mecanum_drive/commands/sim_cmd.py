@@ -14,7 +14,6 @@ import contextlib
 import json
 import logging
 import signal
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -80,12 +79,15 @@ def register(subparsers: Any) -> None:
 
 
 @contextlib.contextmanager
-def _stop_on_signals(stop: threading.Event, received: list[int]) -> Iterator[None]:
-    """SIGINT and SIGTERM set ``stop``; the previous handlers come back afterwards."""
+def _stop_on_signals(received: list[int]) -> Iterator[None]:
+    """SIGINT and SIGTERM are appended to ``received``; the previous handlers come back after.
+
+    The handler takes no lock (``threading.Event.set`` would: a handler that runs while the main
+    thread holds the same lock inside ``Event.wait`` deadlocks), it only appends to a list.
+    """
 
     def handler(signum: int, _frame: FrameType | None) -> None:
         received.append(signum)
-        stop.set()
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -121,11 +123,10 @@ def _run(args: argparse.Namespace) -> int:
     bus_kwargs: dict[str, Any] = {}
     if cfg.can.interface not in ("socketcan", "virtual"):
         bus_kwargs["bitrate"] = cfg.can.bitrate
-    stop = threading.Event()
     signals: list[int] = []
     with (
         _open_log(args.truth_log) as truth_file,
-        _stop_on_signals(stop, signals),
+        _stop_on_signals(signals),
         SimRunner.open(
             robot, interface=cfg.can.interface, channel=cfg.can.channel, **bus_kwargs
         ) as runner,
@@ -138,7 +139,7 @@ def _run(args: argparse.Namespace) -> int:
             cfg.firmware.feedback_period_s,
             cfg.firmware.status_period_s,
         )
-        _supervise(runner, stop, truth_file, args.truth_rate, args.duration)
+        _supervise(runner, signals, truth_file, args.truth_rate, args.duration)
     stats = runner.stats
     log.info(
         "stopped: %d frames sent, %d received, %d send errors, %d overruns, %d faults injected",
@@ -156,7 +157,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _supervise(
     runner: Any,
-    stop: threading.Event,
+    stop: list[int],
     truth_file: IO[str] | None,
     truth_rate_hz: float,
     duration_s: float | None,
@@ -167,7 +168,7 @@ def _supervise(
     end = start + duration_s if duration_s is not None else float("inf")
     next_sample = start
     next_progress = start + _PROGRESS_EVERY_S
-    while not stop.is_set():
+    while not stop:  # a signal arrived: see _stop_on_signals
         now = time.monotonic()
         if now >= end:
             break
@@ -197,4 +198,4 @@ def _supervise(
                 pose.theta,
             )
         wake = min(next_sample if truth_file is not None else now + 0.1, end, next_progress)
-        stop.wait(max(0.0, wake - time.monotonic()))
+        time.sleep(max(0.0, wake - time.monotonic()))
