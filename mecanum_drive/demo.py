@@ -35,6 +35,9 @@ MAX_POSITION_ERROR_M = 0.05
 MAX_POSITION_ERROR_FRACTION = 0.02
 #: Final heading error allowed, degrees.
 MAX_HEADING_ERROR_DEG = 3.0
+#: The course counts as driven when the true path is at least this fraction of the nominal one
+#: (the acceleration ramps and the arc's curvature take a little off).
+MIN_PATH_FRACTION = 0.8
 #: How often the demo re-sends its twist and reads events, Hz.
 SEND_HZ = 20.0
 STARTUP_TIMEOUT_S = 30.0
@@ -309,9 +312,24 @@ def _report(samples: Sequence[Sample], health: dict[str, Any], plot_path: Path) 
     )
     if _plot(samples, plot_path):
         print(f"plot: {plot_path}")
+    # The course must really have been driven: a drive that faulted part-way (and so stopped)
+    # would otherwise "pass" with a tiny, accurate track.
+    nominal = _nominal_path_m()
+    drove = distance >= MIN_PATH_FRACTION * nominal and health["state"] == "ACTIVE"
+    if not drove:
+        print(
+            f"FAIL: the course was not driven: {distance:.2f} m of a nominal {nominal:.2f} m; "
+            f"drive state {health['state']} ({health['reason']})"
+        )
+        return 1
     ok = final_pos <= pos_bound and final_deg <= MAX_HEADING_ERROR_DEG
     print("PASS: odometry within bounds" if ok else "FAIL: odometry outside bounds")
     return 0 if ok else 1
+
+
+def _nominal_path_m() -> float:
+    """Path length of the course if every leg ran at its full speed (no ramps)."""
+    return sum(math.hypot(leg.vx, leg.vy) * leg.duration_s for leg in COURSE)
 
 
 if __name__ == "__main__":
