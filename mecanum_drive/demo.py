@@ -38,6 +38,8 @@ MAX_HEADING_ERROR_DEG = 3.0
 #: The course counts as driven when the true path is at least this fraction of the nominal one
 #: (the acceleration ramps and the arc's curvature take a little off).
 MIN_PATH_FRACTION = 0.8
+#: See :func:`_demo_config`.
+DEMO_COMMAND_TIMEOUT_S = 0.25
 #: How often the demo re-sends its twist and reads events, Hz.
 SEND_HZ = 20.0
 STARTUP_TIMEOUT_S = 30.0
@@ -253,8 +255,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="mecanum-demo-") as tmp:
         socket_path = Path(tmp) / "drive.sock"
         log_path = Path(tmp) / "daemon.log"
+        config = _demo_config(args.config, Path(tmp) / "robot.yaml")
         with log_path.open("w", encoding="utf-8") as log_file:
-            proc = _start_daemon(args.config, socket_path, log_file)
+            proc = _start_daemon(config, socket_path, log_file)
             try:
                 samples, health = _run_course(proc, socket_path)
             except (RuntimeError, DriveClientError) as exc:
@@ -325,6 +328,24 @@ def _report(samples: Sequence[Sample], health: dict[str, Any], plot_path: Path) 
     ok = final_pos <= pos_bound and final_deg <= MAX_HEADING_ERROR_DEG
     print("PASS: odometry within bounds" if ok else "FAIL: odometry outside bounds")
     return 0 if ok else 1
+
+
+def _demo_config(source: Path, target: Path) -> Path:
+    """The configuration with the simulated boards' command timeout at least
+    :data:`DEMO_COMMAND_TIMEOUT_S`: the demo runs the host and the simulated boards in one
+    process on whatever machine it is given, and a busy, shared machine can stall a process for
+    100 ms (the default firmware timeout), which would rightly fault a real board.  Everything
+    else is the given file."""
+    import yaml
+
+    data = yaml.safe_load(source.read_text(encoding="utf-8"))
+    firmware = data.setdefault("firmware", {}) or {}
+    firmware["command_timeout_s"] = max(
+        float(firmware.get("command_timeout_s", 0.1)), DEMO_COMMAND_TIMEOUT_S
+    )
+    data["firmware"] = firmware
+    target.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return target
 
 
 def _nominal_path_m() -> float:
