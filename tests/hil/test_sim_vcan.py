@@ -1,6 +1,6 @@
 """``mecanum-drive sim`` in its own process on a real SocketCAN vcan bus (marker ``vcan``).
 
-Run by ``tools/hil tests/test_sim_vcan.py`` (natively or in its VM); skipped where the channel
+Run by ``tools/hil`` with the rest of tests/hil (natively or in its VM); skipped where the channel
 (``MECANUM_VCAN_CHANNEL``, default vcan0) is not usable, failed instead under
 ``MECANUM_HIL_REQUIRE=1`` or ``CI=true``.
 """
@@ -18,7 +18,8 @@ from pathlib import Path
 import can
 import pytest
 import yaml
-from test_sim_frames import (
+
+from tests.test_sim_frames import (
     ARM,
     COMMAND_TIMEOUT,
     FAULT,
@@ -32,7 +33,7 @@ from test_sim_frames import (
 
 pytestmark = pytest.mark.vcan
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("MECANUM_VCAN_CHANNEL", "vcan0")
 #: Emulated guests (tools/hil's VM, qemu without KVM) are slow: generous waits, relaxed timing.
 STARTUP_S = 300.0
