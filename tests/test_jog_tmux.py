@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import yaml
 
 from mecanum_drive.client import DriveClient, DriveClientError
 
@@ -48,9 +49,27 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """``mecanum-drive run --simulate`` on a socket of its own; yields the socket path."""
     work = tmp_path_factory.mktemp("jog-daemon")
     sock = work / "drive.sock"
+    # These tests are about the jog tool, not the daemon's fault detection: on a loaded machine
+    # the in-process simulator can stall past the default feedback (0.2 s) and board command
+    # (0.1 s) timeouts, which would fault the drive under the test.
+    cfg = yaml.safe_load((REPO / "config" / "robot.yaml").read_text(encoding="utf-8"))
+    cfg["health"].update(status_timeout_s=1.0, feedback_timeout_s=0.5)
+    cfg["firmware"]["command_timeout_s"] = 0.3
+    config = work / "robot.yaml"
+    config.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     with (work / "daemon.err").open("wb") as err:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mecanum_drive", "run", "--simulate", "--socket", str(sock)],
+            [
+                sys.executable,
+                "-m",
+                "mecanum_drive",
+                "run",
+                "--simulate",
+                "--socket",
+                str(sock),
+                "--config",
+                str(config),
+            ],
             cwd=REPO,
             stdout=subprocess.DEVNULL,
             stderr=err,
