@@ -11,6 +11,10 @@ Fixtures:
 - ``start_process``: starts a child with the repo's interpreter (by default
   ``.venv/bin/python -m mecanum_drive ARGS``), logs its stdout/stderr to files, shows its stderr
   in the report of a failed test, and always kills and reaps it (its whole process group).
+- ``start_module_process``: the same for children shared by every test of a module (a daemon
+  and a simulator started once, because each child costs tens of seconds of imports in the
+  VM); stopped when the module's last test is done, their stderr shown in the report of any
+  failed test of the module.
 """
 
 from __future__ import annotations
@@ -103,6 +107,41 @@ def open_bus(vcan_channel: str) -> Iterator[Callable[..., can.BusABC]]:
         bus.shutdown()
 
 
+def spawn(
+    processes: list[LoggedProcess],
+    directory: Path,
+    args: Sequence[str | os.PathLike[str]],
+    *,
+    module: str | None = "mecanum_drive",
+    env: Mapping[str, str] | None = None,
+    label: str | None = None,
+) -> LoggedProcess:
+    """Start ``HIL_PYTHON -m module *args`` with its output in ``directory``; append it to
+    ``processes`` (see ``start_process``)."""
+    argv = [HIL_PYTHON, *(["-m", module] if module else []), *(os.fspath(a) for a in args)]
+    first = os.fspath(args[0]) if args else ""
+    name = label or module or (Path(first).stem if first[:1] not in ("", "-") else "python")
+    index = len(processes)
+    stdout_path = directory / f"proc{index}-{name}.stdout"
+    stderr_path = directory / f"proc{index}-{name}.stderr"
+    child_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+    with stdout_path.open("wb") as out, stderr_path.open("wb") as err:
+        process = LoggedProcess(
+            argv,
+            cwd=REPO_ROOT,
+            env=child_env,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=err,
+            start_new_session=True,
+        )
+    process.label = name
+    process.stdout_path = stdout_path
+    process.stderr_path = stderr_path
+    processes.append(process)
+    return process
+
+
 @pytest.fixture
 def start_process(
     request: pytest.FixtureRequest, tmp_path: Path
@@ -125,28 +164,35 @@ def start_process(
         env: Mapping[str, str] | None = None,
         label: str | None = None,
     ) -> LoggedProcess:
-        argv = [HIL_PYTHON, *(["-m", module] if module else []), *map(os.fspath, args)]
-        first = os.fspath(args[0]) if args else ""
-        name = label or module or (Path(first).stem if first[:1] not in ("", "-") else "python")
-        index = len(processes)
-        stdout_path = tmp_path / f"proc{index}-{name}.stdout"
-        stderr_path = tmp_path / f"proc{index}-{name}.stderr"
-        child_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-        with stdout_path.open("wb") as out, stderr_path.open("wb") as err:
-            process = LoggedProcess(
-                argv,
-                cwd=REPO_ROOT,
-                env=child_env,
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=err,
-                start_new_session=True,
-            )
-        process.label = name
-        process.stdout_path = stdout_path
-        process.stderr_path = stderr_path
-        processes.append(process)
-        return process
+        return spawn(processes, tmp_path, args, module=module, env=env, label=label)
+
+    yield _start
+    for process in reversed(processes):
+        stop_process(process, TERMINATE_GRACE_S)
+
+
+@pytest.fixture(scope="module")
+def start_module_process(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Callable[..., LoggedProcess]]:
+    """Yield ``start_module_process(args, ...)``: ``start_process`` for the whole module.
+
+    The children live until the module's last test has finished (then SIGTERM, SIGKILL after
+    ``TERMINATE_GRACE_S``, reaped); the report of every failed test of the module shows their
+    stderr.
+    """
+    processes: list[LoggedProcess] = []
+    request.node.stash[_PROCESSES_KEY] = processes  # the module's node
+    directory = tmp_path_factory.mktemp("children")
+
+    def _start(
+        args: Sequence[str | os.PathLike[str]],
+        *,
+        module: str | None = "mecanum_drive",
+        env: Mapping[str, str] | None = None,
+        label: str | None = None,
+    ) -> LoggedProcess:
+        return spawn(processes, directory, args, module=module, env=env, label=label)
 
     yield _start
     for process in reversed(processes):
@@ -157,10 +203,14 @@ def start_process(
 def pytest_runtest_makereport(
     item: pytest.Item, call: pytest.CallInfo[None]
 ) -> Generator[None, pytest.TestReport, pytest.TestReport]:
-    """Attach the stderr of the test's children to the report of a failed phase."""
+    """Attach the stderr of the test's (and its module's) children to a failed phase."""
     report: pytest.TestReport = yield
     if report.failed:
-        for process in item.stash.get(_PROCESSES_KEY, []):
+        # The test's own children, then those of its module (start_module_process).
+        children = [
+            p for node in reversed(item.listchain()) for p in node.stash.get(_PROCESSES_KEY, [])
+        ]
+        for process in children:
             lines = process.stderr_text().splitlines()[-STDERR_TAIL_LINES:]
             state = "running" if process.poll() is None else f"exit status {process.returncode}"
             report.sections.append(
