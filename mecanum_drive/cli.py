@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.commands.monitor_cmd",
     "mecanum_drive.commands.jog_cmd",
     "mecanum_drive.commands.sim_cmd",
+    "mecanum_drive.commands.sim_inject_cmd",
 )
 
 log = logging.getLogger("mecanum_drive")

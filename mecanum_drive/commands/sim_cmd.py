@@ -2,7 +2,9 @@
 
 Runs until ``--duration`` has passed or SIGINT/SIGTERM arrives, then stops the boards' thread and
 closes the bus.  ``--truth-log FILE`` writes the ground truth as JSON lines (docs/sim.md), one per
-``1 / --truth-rate`` seconds; ``--scenario FILE`` injects the faults of a scenario timeline.
+``1 / --truth-rate`` seconds; ``--scenario FILE`` injects the faults of a scenario timeline;
+``--control SOCKET`` takes faults while it runs (:mod:`mecanum_drive.sim.control`, and
+``mecanum-drive sim-inject``); ``--tick-hz`` sets the boards' thread's tick (default 1 kHz).
 Exit status: 0 after ``--duration`` or SIGTERM, 130 after SIGINT, 1 on a bus or runtime fault,
 78 on a configuration or scenario error.
 """
@@ -13,6 +15,7 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import signal
 import time
 from collections.abc import Iterator
@@ -27,6 +30,7 @@ from mecanum_drive.commands.common import (
     finite_float,
     load_with_overrides,
 )
+from mecanum_drive.config import MAX_SOCKET_PATH_BYTES
 from mecanum_drive.errors import ConfigError, ConfigIssue
 
 log = logging.getLogger("mecanum_drive.sim")
@@ -40,6 +44,23 @@ def _positive_float(text: str) -> float:
     if value <= 0.0:
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
     return value
+
+
+def _tick_hz(text: str) -> float:
+    value = finite_float(text)
+    if not 10.0 <= value <= 10000.0:
+        raise argparse.ArgumentTypeError(f"expected a rate from 10 to 10000 Hz, got {text!r}")
+    return value
+
+
+def _socket_path(text: str) -> str:
+    path = os.path.abspath(text)
+    if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: {len(os.fsencode(path))} bytes as an absolute path, at most "
+            f"{MAX_SOCKET_PATH_BYTES} (the AF_UNIX limit)"
+        )
+    return path
 
 
 def register(subparsers: Any) -> None:
@@ -67,6 +88,21 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--scenario", type=Path, metavar="FILE", help="fault timeline to inject (YAML)"
+    )
+    parser.add_argument(
+        "--control",
+        type=_socket_path,
+        metavar="SOCKET",
+        help="serve the control socket at SOCKET: inject faults, read the truth while running "
+        "(docs/sim.md, 'Control socket'; client: mecanum-drive sim-inject)",
+    )
+    parser.add_argument(
+        "--tick-hz",
+        type=_tick_hz,
+        default=1000.0,
+        metavar="HZ",
+        help="rate of the boards' thread's fixed tick, 10-10000 (default: 1000); frames still "
+        "leave at their own times; a slow machine (an emulated VM) keeps up better with less",
     )
     parser.add_argument(
         "--duration",
@@ -110,6 +146,7 @@ def _open_log(path: Path | None) -> contextlib.AbstractContextManager[IO[str] | 
 
 
 def _run(args: argparse.Namespace) -> int:
+    from mecanum_drive.sim.control import SimControlServer
     from mecanum_drive.sim.robot import SimulatedRobot
     from mecanum_drive.sim.runner import SimRunner
     from mecanum_drive.sim.scenario import load_scenario
@@ -128,17 +165,29 @@ def _run(args: argparse.Namespace) -> int:
         _open_log(args.truth_log) as truth_file,
         _stop_on_signals(signals),
         SimRunner.open(
-            robot, interface=cfg.can.interface, channel=cfg.can.channel, **bus_kwargs
+            robot,
+            interface=cfg.can.interface,
+            channel=cfg.can.channel,
+            tick_hz=args.tick_hz,
+            **bus_kwargs,
         ) as runner,
+        (
+            SimControlServer(args.control, runner)
+            if args.control is not None
+            else contextlib.nullcontext()
+        ),
     ):
         log.info(
-            "simulating %d boards on %s:%s (feedback every %g s, status every %g s)",
+            "simulating %d boards on %s:%s (feedback every %g s, status every %g s, tick %g Hz)",
             len(cfg.wheels.items()),
             cfg.can.interface,
             cfg.can.channel,
             cfg.firmware.feedback_period_s,
             cfg.firmware.status_period_s,
+            args.tick_hz,
         )
+        if args.control is not None:
+            log.info("control socket at %s (mecanum-drive sim-inject)", args.control)
         _supervise(runner, signals, truth_file, args.truth_rate, args.duration)
     stats = runner.stats
     log.info(

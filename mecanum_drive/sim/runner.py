@@ -100,7 +100,13 @@ class SimRunner:
 
     @classmethod
     def open(
-        cls, robot: SimulatedRobot, *, interface: str, channel: str, **bus_kwargs: Any
+        cls,
+        robot: SimulatedRobot,
+        *,
+        interface: str,
+        channel: str,
+        tick_hz: float = 1000.0,
+        **bus_kwargs: Any,
     ) -> SimRunner:
         """A runner on a bus it opens itself (and closes on :meth:`stop`).
 
@@ -110,7 +116,7 @@ class SimRunner:
             bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise DriveError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
-        return cls(robot, bus, owns_bus=True)
+        return cls(robot, bus, owns_bus=True, tick_hz=tick_hz)
 
     # ----------------------------------------------------------------------------------------
     # Lifecycle

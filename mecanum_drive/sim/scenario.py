@@ -52,7 +52,6 @@ class Scenario:
 
 
 _TOP_KEYS = ("name", "description", "events")
-_EVENT_KEYS = ("at_s", "fault")
 _NO_VALUE = object()
 
 
@@ -83,7 +82,7 @@ def parse_scenario(data: object, source: str = "scenario") -> Scenario:
         fail("events", f"got {_describe(raw_events)}, expected a list of events")
         raw_events = []
     for index, raw in enumerate(raw_events):
-        events.extend(_parse_event(raw, f"events[{index}]", fail))
+        events.extend(parse_fault_event(raw, f"events[{index}]", fail))
     if issues:
         raise ConfigError(issues, source)
     events.sort(key=lambda e: e.at_s)  # stable: same-time events keep file order
@@ -105,16 +104,35 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(load_yaml_text(text, str(file)), str(file))
 
 
-def _parse_event(
-    raw: object, path: str, fail: typing.Callable[[str, str], None]
+def parse_fault_event(
+    raw: object,
+    path: str,
+    fail: typing.Callable[[str, str], None],
+    *,
+    time_key: str = "at_s",
+    time_default: float | None = None,
+    extra_keys: tuple[str, ...] = (),
 ) -> list[ScenarioEvent]:
+    """Validate one event mapping (``fault``, ``wheel`` and the fault's fields, plus a time).
+
+    The time is read from ``time_key`` (a finite number >= 0), required unless ``time_default``
+    is given; ``extra_keys`` are allowed and ignored (the caller reads them).  Problems go to
+    ``fail(key_path, message)``, keys prefixed with ``path`` (empty: bare keys).  One event per
+    wheel (``wheel: all`` gives four); none when anything is wrong.
+    """
+
+    def key(name: str) -> str:
+        return f"{path}.{name}" if path else name
+
     if not isinstance(raw, Mapping):
-        fail(path, f"got {_describe(raw)}, expected a mapping with at_s, fault, wheel, ...")
+        fail(path or "<top>", f"got {_describe(raw)}, expected a mapping with fault, wheel, ...")
         return []
-    at_s = raw.get("at_s", _NO_VALUE)
+    at_s = raw.get(time_key, _NO_VALUE)
     ok = True
+    if at_s is _NO_VALUE and time_default is not None:
+        at_s = time_default
     if at_s is _NO_VALUE:
-        fail(f"{path}.at_s", "missing required key (a number >= 0, seconds after the start)")
+        fail(key(time_key), "missing required key (a number >= 0, seconds after the start)")
         ok = False
     elif (
         isinstance(at_s, bool)
@@ -122,28 +140,28 @@ def _parse_event(
         or not math.isfinite(at_s)
         or at_s < 0
     ):
-        fail(f"{path}.at_s", f"got {_describe(at_s)}, expected a finite number >= 0")
+        fail(key(time_key), f"got {_describe(at_s)}, expected a finite number >= 0")
         ok = False
     kind = raw.get("fault", _NO_VALUE)
     if kind is _NO_VALUE:
-        fail(f"{path}.fault", f"missing required key (one of {', '.join(FAULT_TYPES)})")
+        fail(key("fault"), f"missing required key (one of {', '.join(FAULT_TYPES)})")
         return []
     if not isinstance(kind, str) or kind not in FAULT_TYPES:
         close = difflib.get_close_matches(str(kind), list(FAULT_TYPES), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         fail(
-            f"{path}.fault",
+            key("fault"),
             f"got {_describe(kind)}, expected one of {', '.join(FAULT_TYPES)}{hint}",
         )
         return []
     cls = FAULT_TYPES[kind]
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    _unknown_keys(raw, (*_EVENT_KEYS, *fields), path, fail)
+    _unknown_keys(raw, (time_key, "fault", *extra_keys, *fields), path, fail)
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
     wheels: list[Wheel] = []
     for name, fld in fields.items():
-        sub = f"{path}.{name}"
+        sub = key(name)
         if name == "wheel":
             wheels = _parse_wheels(raw.get("wheel", _NO_VALUE), sub, fail)
             ok = ok and bool(wheels)

@@ -1,0 +1,313 @@
+"""The simulator's control socket: inject faults into a running ``mecanum-drive sim``.
+
+A scenario file fixes every fault before the simulation starts; a test that wants a board to go
+silent *now* (while the daemon drives) sends it here instead.  AF_UNIX ``SOCK_SEQPACKET``, one
+JSON object per packet, one reply per request (docs/sim.md, "Control socket"):
+
+``{"op": "inject", "fault": "silence", "wheel": "rear_right", "duration_s": 3}``
+    Apply a fault: the fields of a scenario event, with ``after_s`` (seconds from now,
+    default 0) in place of ``at_s``.  Reply ``{"ok": true, "op": "inject", "injected":
+    [{"wheel", "fault", "at_s"}]}`` (``at_s``: the simulation time it applies, from the start).
+``{"op": "truth"}``
+    The ground truth now, as one ``--truth-log`` line (``elapsed_s`` included).
+``{"op": "faults"}``
+    The fault log so far: ``[{"t_s", "event", "wheel", "what"}]``.
+``{"op": "ping"}``
+    ``{"ok": true, "op": "ping"}``.
+
+A bad request changes nothing and gets ``{"ok": false, "error": {"code": ..., "message": ...,
+"issues": [{"key": ..., "message": ...}]}}``; every problem of an event is listed, each with its
+key, as in a scenario file.  Codes: ``bad_json``, ``too_large``, ``bad_request``.
+
+:func:`parse_control_request` is pure; :class:`SimControlServer` is the thread that serves the
+socket against a :class:`~mecanum_drive.sim.runner.SimRunner`; :func:`sim_request` is the client.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import logging
+import os
+import selectors
+import socket
+import stat
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from mecanum_drive.errors import MecanumDriveError
+from mecanum_drive.sim.scenario import ScenarioEvent, parse_fault_event
+
+log = logging.getLogger(__name__)
+
+#: Largest request accepted, bytes; larger packets are refused with ``too_large``.
+MAX_REQUEST_BYTES = 4096
+#: Largest reply, bytes (a long fault log is cut to its newest entries to fit).
+MAX_REPLY_BYTES = 65536
+#: Clients served at once; more are accepted and closed at once.
+MAX_CLIENTS = 8
+#: Fault-log entries in a ``faults`` reply, newest last.
+MAX_FAULT_LOG = 200
+
+Op = Literal["inject", "truth", "faults", "ping"]
+OPS: tuple[Op, ...] = ("inject", "truth", "faults", "ping")
+
+
+@dataclass(frozen=True, slots=True)
+class ControlRequest:
+    """A validated request: the op and, for ``inject``, its events (delays from now)."""
+
+    op: Op
+    events: tuple[ScenarioEvent, ...] = ()
+
+
+class ControlRequestError(MecanumDriveError):
+    """A request that was refused; :meth:`reply` is the error reply."""
+
+    def __init__(self, code: str, message: str, issues: list[tuple[str, str]] | None = None):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.issues = issues or []
+
+    def reply(self) -> dict[str, Any]:
+        return {
+            "ok": False,
+            "error": {
+                "code": self.code,
+                "message": self.message,
+                "issues": [{"key": k, "message": m} for k, m in self.issues],
+            },
+        }
+
+
+def parse_control_request(packet: bytes) -> ControlRequest:
+    """Validate one packet.
+
+    :raises ControlRequestError: naming every bad key.
+    """
+    if len(packet) > MAX_REQUEST_BYTES:
+        raise ControlRequestError(
+            "too_large", f"request of {len(packet)} bytes, at most {MAX_REQUEST_BYTES}"
+        )
+    try:
+        data = json.loads(packet)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ControlRequestError("bad_json", f"not a JSON object: {exc}") from None
+    if not isinstance(data, Mapping):
+        raise ControlRequestError(
+            "bad_request", f"expected a JSON object, got {type(data).__name__}"
+        )
+    op = data.get("op")
+    if op not in OPS:
+        raise ControlRequestError(
+            "bad_request",
+            f"unknown op {op!r}",
+            [("op", f"got {op!r}, expected one of {', '.join(OPS)}")],
+        )
+    if op != "inject":
+        extra = sorted(str(k) for k in data if k != "op")
+        if extra:
+            raise ControlRequestError(
+                "bad_request",
+                f"op {op!r} takes no other keys",
+                [(k, f"unknown key for op {op!r}") for k in extra],
+            )
+        return ControlRequest(op)
+    issues: list[tuple[str, str]] = []
+    events = parse_fault_event(
+        data,
+        "",
+        lambda key, message: issues.append((key, message)),
+        time_key="after_s",
+        time_default=0.0,
+        extra_keys=("op",),
+    )
+    if issues:
+        raise ControlRequestError("bad_request", "; ".join(f"{k}: {m}" for k, m in issues), issues)
+    return ControlRequest("inject", tuple(events))
+
+
+class SimControlServer:
+    """Serves the control socket at ``path`` in a thread of its own, against ``runner``.
+
+    ``runner`` is a :class:`~mecanum_drive.sim.runner.SimRunner` (its ``locked()`` gives the
+    robot held still, brought up to now).  The socket file is created with mode 0600 and removed
+    on :meth:`stop`; a stale socket file (nobody listening) is replaced, a live one is an error.
+    """
+
+    def __init__(self, path: str, runner: Any) -> None:
+        self.path = path
+        self._runner = runner
+        self._stop = threading.Event()
+        self._selector = selectors.DefaultSelector()
+        self._sock = _bind(path)
+        self._selector.register(self._sock, selectors.EVENT_READ, None)
+        self._clients: set[socket.socket] = set()
+        self._thread = threading.Thread(target=self._main, name="sim-control", daemon=True)
+        self.requests = 0
+        self.refused = 0
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        for conn in list(self._clients):
+            conn.close()
+        self._selector.close()
+        self._sock.close()
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+
+    def __enter__(self) -> SimControlServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _main(self) -> None:
+        while not self._stop.is_set():
+            for key, _ in self._selector.select(timeout=0.2):
+                if key.data is None:
+                    self._accept()
+                else:
+                    self._read(key.fileobj)  # type: ignore[arg-type]
+
+    def _accept(self) -> None:
+        try:
+            conn, _ = self._sock.accept()
+        except OSError:
+            return
+        if len(self._clients) >= MAX_CLIENTS:
+            _send(conn, ControlRequestError("busy", "too many control clients").reply())
+            conn.close()
+            return
+        conn.setblocking(False)
+        self._clients.add(conn)
+        self._selector.register(conn, selectors.EVENT_READ, "client")
+
+    def _read(self, conn: socket.socket) -> None:
+        try:
+            packet = conn.recv(MAX_REQUEST_BYTES + 1)
+        except BlockingIOError:
+            return
+        except OSError:
+            packet = b""
+        if not packet:
+            self._selector.unregister(conn)
+            self._clients.discard(conn)
+            conn.close()
+            return
+        _send(conn, self.handle(packet))
+
+    def handle(self, packet: bytes) -> dict[str, Any]:
+        """One request to its reply (a bad one changes nothing)."""
+        self.requests += 1
+        try:
+            request = parse_control_request(packet)
+        except ControlRequestError as exc:
+            self.refused += 1
+            log.warning("sim control: refused request: %s", exc.message)
+            return exc.reply()
+        if request.op == "ping":
+            return {"ok": True, "op": "ping"}
+        with self._runner.locked() as robot:
+            origin = robot.start_s
+            if request.op == "truth":
+                sample = robot.truth()
+                record = sample.as_dict()
+                record["elapsed_s"] = sample.time_s - origin
+                return {"ok": True, "op": "truth", "truth": record}
+            if request.op == "faults":
+                entries = [
+                    {
+                        "t_s": r.time_s - origin,
+                        "event": r.event,
+                        "wheel": r.wheel.value,
+                        "what": r.fault.describe(),
+                    }
+                    for r in robot.fault_log[-MAX_FAULT_LOG:]
+                ]
+                return {"ok": True, "op": "faults", "faults": entries}
+            now = robot.now_s
+            injected = []
+            for event in request.events:
+                if event.at_s == 0.0:
+                    robot.inject(event.fault)
+                else:
+                    robot.schedule(event.fault, now + event.at_s)
+                injected.append(
+                    {
+                        "wheel": event.fault.wheel.value,
+                        "fault": event.fault.describe(),
+                        "at_s": now + event.at_s - origin,
+                    }
+                )
+        log.info(
+            "sim control: injected %s",
+            "; ".join(f"{i['wheel']}: {i['fault']} at t={i['at_s']:.3f} s" for i in injected),
+        )
+        return {"ok": True, "op": "inject", "injected": injected}
+
+
+def sim_request(path: str, request: Mapping[str, Any], timeout_s: float = 5.0) -> dict[str, Any]:
+    """Send one request to a simulator's control socket and return its reply (the client).
+
+    :raises OSError: nobody listens at ``path`` or no reply came within ``timeout_s``.
+    """
+    with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC) as sock:
+        sock.settimeout(timeout_s)
+        sock.connect(path)
+        sock.send(json.dumps(dict(request)).encode())
+        reply: dict[str, Any] = json.loads(sock.recv(MAX_REPLY_BYTES))
+        return reply
+
+
+def _send(conn: socket.socket, reply: Mapping[str, Any]) -> None:
+    data = json.dumps(reply, separators=(",", ":")).encode()
+    if len(data) > MAX_REPLY_BYTES:
+        data = json.dumps(
+            ControlRequestError("too_large", "the reply does not fit one packet").reply()
+        ).encode()
+    with contextlib.suppress(OSError):  # a client that left, or a full buffer: its loss
+        conn.send(data)
+
+
+def _bind(path: str) -> socket.socket:
+    """A listening SEQPACKET socket at ``path`` (mode 0600), replacing a stale socket file."""
+    with contextlib.suppress(FileNotFoundError):
+        mode = os.lstat(path).st_mode
+        if not stat.S_ISSOCK(mode):
+            raise MecanumDriveError(f"--control {path!r}: exists and is not a socket")
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            probe.connect(path)
+        except OSError as exc:
+            if exc.errno not in (errno.ECONNREFUSED, errno.ENOENT):
+                raise
+            os.unlink(path)  # stale: nobody listens
+        else:
+            raise MecanumDriveError(f"--control {path!r}: another simulator listens there")
+        finally:
+            probe.close()
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
+    try:
+        old_umask = os.umask(0o177)
+        try:
+            sock.bind(path)
+        finally:
+            os.umask(old_umask)
+        sock.listen(MAX_CLIENTS)
+    except OSError as exc:
+        sock.close()
+        raise MecanumDriveError(
+            f"--control {path!r}: cannot listen: {exc.strerror or exc}"
+        ) from exc
+    return sock
