@@ -125,3 +125,4 @@ sim:
   seed: 0
   imu_noise_radps: 0.002      # chassis IMU (only with firmware.imu_period_s): 1-sigma noise
   imu_bias_radps: 0.0         # and constant bias of its yaw rate
+  truth_step_s: 0.001         # ground-truth step while a wheel changes speed (path accuracy vs CPU)

@@ -284,6 +284,10 @@ class SimConfig:
     #: The chassis IMU (sent when firmware.imu_period_s is set): 1-sigma noise and bias.
     imu_noise_radps: float = bounded(0.002, ge=0.0)
     imu_bias_radps: float = bounded(0.0, ge=-1.0, le=1.0)
+    #: Longest interval over which the ground truth takes the wheel speeds as constant while a
+    #: wheel changes speed (a steady robot is integrated in one exact step).  The motors are
+    #: integrated in closed form whatever it is; only the truth's path is approximated.
+    truth_step_s: float = bounded(0.001, gt=0.0, le=0.05)
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,13 +4,14 @@ Pure and deterministic: time is the explicit ``now_s`` of :meth:`SimulatedRobot.
 :meth:`SimulatedRobot.receive` (non-decreasing, any origin; the first call powers the boards up).
 The same seed and the same calls give the same frames, bit for bit.
 
-Ground truth (docs/sim.md, "Ground truth"): over each interval (at most
-:data:`TRUTH_STEP_S`, and split at every event) each wheel's *ground* speed is the mean of its
-rolling speed times its ground fraction (1 without slip), in the "positive rolls forward" sign
-(``wheel = direction * board``); the least-squares forward kinematics of the configured geometry
-(nominal radius times ``radius_scale``) gives the body twist, and :func:`mecanum_drive.se2.
-integrate` moves the pose exactly on the arc of that twist.  When the wheel speeds keep their
-ratios within an interval (the four motors respond alike) this is exact, whatever the step size.
+Ground truth (docs/sim.md, "Ground truth"): over each interval (at most ``sim.truth_step_s``,
+default :data:`TRUTH_STEP_S`, and split at every event) each wheel's *ground* speed is the mean
+of its rolling speed times its ground fraction (1 without slip), in the "positive rolls forward"
+sign (``wheel = direction * board``); the least-squares forward kinematics of the configured
+geometry (nominal radius times ``radius_scale``) gives the body twist, and
+:func:`mecanum_drive.se2.integrate` moves the pose exactly on the arc of that twist.  When the
+wheel speeds keep their ratios within an interval (the four motors respond alike) this is exact,
+whatever the step size.
 """
 
 from __future__ import annotations
@@ -49,9 +50,9 @@ from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
 log = logging.getLogger(__name__)
 
-#: Longest interval over which the ground truth takes the wheel speeds as constant, s.
+#: Longest interval over which the ground truth takes the wheel speeds as constant, s (the
+#: default of ``sim.truth_step_s``).
 TRUTH_STEP_S = 0.001
-_CHUNK_MAX_S = TRUTH_STEP_S * (1.0 + 1e-6)
 #: Firmware release the simulated boards report (the major is the DBC's ProtocolVersion).
 SIM_FIRMWARE_MINOR = 0
 
@@ -186,6 +187,9 @@ class SimulatedRobot:
         self._fraction = np.ones(len(WHEEL_ORDER))
         #: Board angle -> ground angle of each wheel: direction times ground fraction.
         self._ground_gain = [float(d) for d in self._direction]
+        self._truth_step_s = cfg.sim.truth_step_s
+        # (A hair of tolerance: k steps must not split into one step + 1e-19 s.)
+        self._chunk_max_s = self._truth_step_s * (1.0 + 1e-6)
         self._forward_rows = [[float(x) for x in row] for row in self.kinematics.forward_matrix]
         self._pose = Pose2D.origin()
         self._distance_m = 0.0
@@ -365,15 +369,16 @@ class SimulatedRobot:
                 return
             soonest = self.next_event_s()
             if soonest <= self._now_s:  # (never expected: a timer that does not move on)
-                soonest = self._now_s + TRUTH_STEP_S
+                soonest = self._now_s + self._truth_step_s
             if all(board.is_steady() for board in self._board_list):
                 # Every wheel at a constant speed until the next event anywhere: one interval,
                 # exact however long (a wheel stays steady until an event changes its target).
                 t_next = min(now_s, soonest)
             else:
-                # (A hair of tolerance: k * 1 ms steps must not split into 1 ms + 1e-19 s.)
                 t_next = (
-                    now_s if now_s - self._now_s <= _CHUNK_MAX_S else self._now_s + TRUTH_STEP_S
+                    now_s
+                    if now_s - self._now_s <= self._chunk_max_s
+                    else self._now_s + self._truth_step_s
                 )
                 t_next = min(t_next, soonest)
             self._move_to(t_next)
