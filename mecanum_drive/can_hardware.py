@@ -48,6 +48,7 @@ class _RxCounters:
     counter_skips: int = 0
     error_frames: int = 0
     receive_errors: int = 0
+    reader_stamped: int = 0
     bus_off: bool = False
     last_error: str | None = None
 
@@ -66,6 +67,11 @@ CAN_ERR_BUSOFF = 0x40
 CAN_ERR_RESTARTED = 0x100
 #: How long one ``recv`` waits; bounds how stale the heartbeat gets on a quiet bus.
 RECV_TIMEOUT_S = 0.02
+#: A bus timestamp is used for a frame when it falls this far before the reading, at most, s
+#: (older: a wrong clock, e.g. a device's own epoch; the reading's time is used instead) ...
+MAX_BUS_STAMP_AGE_S = 2.0
+#: ... or this far after it (the two clocks are read a few microseconds apart), s.
+MAX_BUS_STAMP_LEAD_S = 0.005
 
 
 def open_bus(
@@ -94,6 +100,16 @@ class CanDriveHardware:
 
     :param bus: an open bus; closed by :meth:`close` when ``owns_bus``.
     :param clock: monotonic clock in seconds (injectable for tests).
+    :param wall_clock: the clock of python-can's ``Message.timestamp`` (``time.time``), or
+        ``None`` to ignore bus timestamps.  Feedback samples carry the bus's own receive time
+        where it has one (``FeedbackSample.bus_stamp_s``; SocketCAN: the kernel's, when the
+        frame arrived; virtual: when it was sent), mapped onto ``clock``: the reader thread's
+        scheduling delay (it shares the GIL with the control loop) then does not perturb the
+        intervals between encoder samples the odometry divides by.  A timestamp that is
+        missing or not within ``MAX_BUS_STAMP_AGE_S`` before / ``MAX_BUS_STAMP_LEAD_S`` after
+        the reading (a device clock of its own epoch) is not used (the sample is timed when
+        read), and is counted in ``LinkStats.reader_stamped_frames``.  Staleness is always
+        measured from the reading (``stamp_s``).
     """
 
     def __init__(
@@ -103,12 +119,14 @@ class CanDriveHardware:
         *,
         codec: Codec | None = None,
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] | None = time.time,
         owns_bus: bool = True,
         on_frame: Callable[[can.Message], None] | None = None,
     ) -> None:
         self._bus = bus
         self._codec = codec or default_codec()
         self._clock = clock
+        self._wall_clock = wall_clock
         self._owns_bus = owns_bus
         self._on_frame = on_frame
         self._wheel_of_node = {cfg.wheels[w].node_id: w for w in WHEEL_ORDER}
@@ -168,6 +186,15 @@ class CanDriveHardware:
                 self._count_decode_error(f"internal:{type(exc).__name__}")
                 self._recv_log.exception("error handling frame 0x%03x", msg.arbitration_id)
 
+    def _bus_stamp(self, msg: can.Message, now: float) -> float | None:
+        """The frame's receive time on ``clock`` from the bus's timestamp, where plausible."""
+        if self._wall_clock is not None and msg.timestamp > 0.0:
+            stamp = msg.timestamp - (self._wall_clock() - now)
+            if now - MAX_BUS_STAMP_AGE_S <= stamp <= now + MAX_BUS_STAMP_LEAD_S:
+                return min(stamp, now)
+        self._rx.reader_stamped += 1
+        return None
+
     def _count_decode_error(self, kind: str) -> None:
         self._decode_errors[kind] = self._decode_errors.get(kind, 0) + 1
 
@@ -206,6 +233,7 @@ class CanDriveHardware:
                     decoded.flags,
                     decoded.counter,
                     now,
+                    self._bus_stamp(msg, now),
                 )
         elif isinstance(decoded, WheelStatus):
             wheel = self._wheel_of_node.get(decoded.node_id)
@@ -279,6 +307,7 @@ class CanDriveHardware:
                 counter_skips=self._rx.counter_skips,
                 error_frames=self._rx.error_frames,
                 receive_errors=self._rx.receive_errors,
+                reader_stamped_frames=self._rx.reader_stamped,
                 bus_off=self._rx.bus_off,
                 last_error=self._tx.last_error or self._rx.last_error,
             ),

@@ -22,7 +22,11 @@ class FeedbackSample:
 
     :param position_counts: raw encoder counts, board sign, int32 wrapping.
     :param velocity_radps: measured wheel speed, board sign.
-    :param stamp_s: host monotonic time of reception.
+    :param stamp_s: host monotonic time the reader got the frame (what staleness is
+        measured against: a frame the host was slow to read is not the board's fault).
+    :param bus_stamp_s: the bus's own receive time of the frame on the same clock (SocketCAN:
+        the kernel's stamp), or None when the bus gave no plausible one.  The time the sample
+        was taken, as closely as the host knows it: see :attr:`sample_s`.
     """
 
     position_counts: int
@@ -30,6 +34,13 @@ class FeedbackSample:
     flags: FeedbackFlags
     counter: int
     stamp_s: float
+    bus_stamp_s: float | None = None
+
+    @property
+    def sample_s(self) -> float:
+        """When the sample was taken, for the odometry's intervals: the bus's receive time
+        where known (the reader's scheduling delay left out), else :attr:`stamp_s`."""
+        return self.stamp_s if self.bus_stamp_s is None else self.bus_stamp_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +76,8 @@ class LinkStats:
     counter_skips: int = 0
     error_frames: int = 0
     receive_errors: int = 0
+    #: Feedback frames timed when the reader got them: the bus gave no plausible timestamp.
+    reader_stamped_frames: int = 0
     bus_off: bool = False
     last_error: str | None = None
 

@@ -301,3 +301,61 @@ def test_can_port_survives_a_failing_bus(robot_config: RobotConfig) -> None:
         assert time.monotonic() - hw.snapshot().receiver_heartbeat_s < 0.2
     finally:
         hw.close()
+
+
+def test_can_port_stamps_samples_with_the_bus_timestamp_when_plausible(
+    robot_config: RobotConfig,
+) -> None:
+    """A feedback sample's time is the bus's receive time mapped onto the monotonic clock (the
+    reader's own delay does not count); a missing or implausible one (another epoch, the
+    future) falls back to the time of reading, counted."""
+    codec = default_codec()
+    wall_minus_mono = 5000.0
+    now_mono = 100.0
+    # (node, bus timestamp) -> expected stamp on the monotonic clock
+    cases = [
+        (0, wall_minus_mono + now_mono - 0.25, now_mono - 0.25),  # kernel stamp 0.25 s ago
+        (1, 0.0, now_mono),  # no timestamp
+        (2, 12.5, now_mono),  # a device clock of its own epoch
+        (3, wall_minus_mono + now_mono + 1.0, now_mono),  # from the future
+    ]
+    pending: list[can.Message] = []
+    for node, timestamp, _ in cases:
+        arbitration_id, data = codec.encode(WheelFeedback(node, 10, 0.0, FeedbackFlags.ARMED, 0))
+        pending.append(
+            can.Message(
+                timestamp=timestamp, arbitration_id=arbitration_id, data=data, is_extended_id=False
+            )
+        )
+
+    class ScriptedBus(can.BusABC):
+        def __init__(self) -> None:
+            super().__init__(channel="scripted")
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            if pending:
+                return pending.pop(0), False
+            time.sleep(0.001)
+            return None, False
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            pass
+
+    hw = CanDriveHardware(
+        ScriptedBus(),
+        robot_config,
+        clock=lambda: now_mono,
+        wall_clock=lambda: wall_minus_mono + now_mono,
+    )
+    try:
+        assert wait_for(lambda: len(hw.snapshot().feedback) == 4)
+        snap = hw.snapshot()
+        wheel_of = {robot_config.wheels[w].node_id: w for w in WHEEL_ORDER}
+        for node, _, expected in cases:
+            sample = snap.feedback[wheel_of[node]]
+            assert sample.sample_s == pytest.approx(expected), node
+            assert sample.stamp_s == now_mono  # staleness counts from the reading
+            assert (sample.bus_stamp_s is None) == (expected == now_mono)
+        assert snap.stats.reader_stamped_frames == 3
+    finally:
+        hw.close()

@@ -48,7 +48,7 @@ class OdometryFeed:
             if fb is None or self._last_stamp.get(wheel) == fb.stamp_s:
                 continue
             self._last_stamp[wheel] = fb.stamp_s
-            samples[wheel] = (fb.position_counts, fb.velocity_radps, fb.stamp_s)
+            samples[wheel] = (fb.position_counts, fb.velocity_radps, fb.sample_s)
         if samples:
             changed |= self._odom.update(now_s, samples) is not UpdateOutcome.NO_MEASUREMENT
             changed |= not self._snapshot.initialized and self._odom.initialized

@@ -93,7 +93,7 @@ class _OdometryObserver:
 
     def __call__(self, now_s: float, result: CycleResult, snap: RxSnapshot) -> None:
         samples = {
-            wheel: (fb.position_counts, fb.velocity_radps, fb.stamp_s)
+            wheel: (fb.position_counts, fb.velocity_radps, fb.sample_s)
             for wheel, fb in snap.feedback.items()
         }
         with self._lock:
