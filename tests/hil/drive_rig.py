@@ -5,12 +5,12 @@ guest (docs/hil.md): generous timeouts everywhere, state checked by polling, nev
 
 - :func:`write_guest_config`: the robot configuration both children run with (why each value:
   :data:`GUEST_OVERRIDES`).
-- :class:`SilenceCalendar`: the simulator cannot take faults at run time (``mecanum-drive sim``
-  has no control channel, only ``--scenario``), so the scenario file holds a board silence at
-  known times; tests that need a quiet bus wait for a gap, the silent-board test waits for one.
+- :class:`StartupScenario`: the scenario file the simulator starts with (a one-off latched fault
+  on one board, which the first scenario must see and clear); faults during the run go through
+  the simulator's control socket (``--control``, :meth:`Rig.inject`).
 - :class:`TruthLog`: reads the simulator's ``--truth-log`` JSON lines as they are written.
 - :class:`Rig`: the running children and a :class:`~mecanum_drive.client.DriveClient`, with the
-  steps the scenarios share (activate, drive, wait for rest, odometry snapshot, quiet slots).
+  steps the scenarios share (activate, drive, wait for rest, odometry snapshot, inject a fault).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import json
 import math
 import re
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,7 @@ from hil_process import LoggedProcess
 
 from mecanum_drive.client import DriveClient, DriveClientError
 from mecanum_drive.config import load_config
+from mecanum_drive.sim.control import sim_request
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = REPO_ROOT / "config" / "robot.yaml"
@@ -53,8 +54,10 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # still does.
     "firmware": {"feedback_period_s": 0.05, "status_period_s": 0.2, "command_timeout_s": 5.0},
     # A faster motor settles on its target sooner, and a settled wheel costs the simulator
-    # one integration step per event instead of one per millisecond.
-    "sim": {"motor_time_constant_s": 0.01},
+    # one integration step per event instead of one per truth step; while a wheel changes
+    # speed, a truth step of 10 ms (default 1 ms) costs a tenth (the motors are integrated
+    # exactly anyway; only the truth's path is approximated, far below these tolerances).
+    "sim": {"motor_time_constant_s": 0.01, "truth_step_s": 0.01},
     # Staleness limits of many periods (default 0.35 s / 0.1 s / 1 s): only a board that really
     # stops sending (the scheduled silence, longer than these) may fault the drive, not a
     # simulator that is a few seconds behind.
@@ -78,33 +81,22 @@ def write_guest_config(path: Path) -> Path:
 
 
 @dataclass(frozen=True, slots=True)
-class SilenceCalendar:
-    """A board that goes silent (no feedback, no status) for ``duration_s`` every ``period_s``.
-
-    Times are seconds after the simulation starts (the scenario file's ``at_s``).
-    """
+class StartupScenario:
+    """The scenario file: ``wheel`` latches ``flag`` once, ``at_s`` after the simulation starts
+    (a one-off latch: ``clear_faults`` clears it for good)."""
 
     wheel: str
-    first_s: float
-    period_s: float
-    duration_s: float
-    count: int
+    flag: str
+    at_s: float
 
     def scenario(self) -> dict[str, Any]:
         """The scenario file's content (docs/sim.md, "Scenario files")."""
         return {
-            "name": "hil-silences",
-            "description": f"{self.wheel} silent for {self.duration_s:g} s every "
-            f"{self.period_s:g} s from {self.first_s:g} s (tests/hil/drive_rig.py)",
+            "name": "hil-startup",
+            "description": f"{self.wheel} latches {self.flag} at t={self.at_s:g} s "
+            "(tests/hil/drive_rig.py)",
             "events": [
-                {
-                    "at_s": self.first_s + k * self.period_s,
-                    "fault": "silence",
-                    "wheel": self.wheel,
-                    "frames": "all",
-                    "duration_s": self.duration_s,
-                }
-                for k in range(self.count)
+                {"at_s": self.at_s, "fault": "latch_fault", "wheel": self.wheel, "flag": self.flag}
             ],
         }
 
@@ -112,16 +104,6 @@ class SilenceCalendar:
         """Write the scenario file."""
         path.write_text(yaml.safe_dump(self.scenario(), sort_keys=False), encoding="utf-8")
         return path
-
-    def windows(self, origin_s: float) -> list[tuple[float, float]]:
-        """Every silence as ``(start, end)`` in monotonic seconds, given the simulation start."""
-        return [
-            (
-                origin_s + self.first_s + k * self.period_s,
-                origin_s + self.first_s + k * self.period_s + self.duration_s,
-            )
-            for k in range(self.count)
-        ]
 
 
 @dataclass(frozen=True, slots=True)
@@ -263,8 +245,8 @@ REQUEST_TIMEOUT_S = 10.0
 TWIST_RESEND_S = 0.1
 #: A wheel slower than this is at rest, rad/s.
 REST_SPEED_RADPS = 0.02
-#: Seconds kept clear on either side of a silence by :meth:`Rig.quiet_slot`.
-SILENCE_MARGIN_S = 2.0
+#: Seconds to wait for the simulator's control socket to reply (it shares the robot's lock).
+CONTROL_TIMEOUT_S = 10.0
 #: The simulator must send at least this share of its boards' nominal frame rate.
 MIN_SIM_RATE = 0.4
 _PROGRESS = re.compile(r"t=(?P<t>[0-9.]+) s: (?P<sent>[0-9]+) frames sent")
@@ -282,8 +264,8 @@ class Rig:
     sim: LoggedProcess
     daemon: LoggedProcess
     truth: TruthLog
-    calendar: SilenceCalendar
     socket_path: Path
+    control_path: Path
     config_path: Path
     channel: str
     progress_path: Path | None = None
@@ -476,6 +458,8 @@ class Rig:
                 self.wait_state("DISABLED", timeout_s=30.0)
                 continue
             if state == "DISABLED":
+                # A board may hold a latched fault (a scenario left it): clear, then arm.
+                client.clear_faults()
                 client.arm()
             # ARMING, or an arm that waits for fresh boards (up to health.arming_timeout_s).
             with contextlib.suppress(pytest.fail.Exception):
@@ -558,44 +542,26 @@ class Rig:
         latest = self.truth.latest()
         return "no truth yet" if latest is None else f"latest truth: {latest.describe()}"
 
-    # -- the silence calendar ------------------------------------------------------------------
+    # -- the simulator's control socket -------------------------------------------------------
 
-    def windows(self) -> list[tuple[float, float]]:
-        return self.calendar.windows(self.origin_s)
+    def sim_control(self, request: Mapping[str, Any]) -> dict[str, Any]:
+        """One request to the simulator's control socket (docs/sim.md); fails the test on a
+        refusal or no answer."""
+        self.check_alive()
+        try:
+            reply = sim_request(str(self.control_path), request, timeout_s=CONTROL_TIMEOUT_S)
+        except OSError as exc:
+            pytest.fail(f"the simulator's control socket did not answer {request}: {exc}")
+        assert reply.get("ok"), f"the simulator refused {request}: {reply}"
+        return reply
 
-    @contextlib.contextmanager
-    def quiet_slot(self, need_s: float) -> Iterator[None]:
-        """Wait until no scheduled silence falls in the next ``need_s`` (plus margins), run the
-        block, then check that no silence started while it ran (else: raise ``need_s``)."""
-        room_s = self.calendar.period_s - self.calendar.duration_s - 2 * SILENCE_MARGIN_S
-        assert need_s <= room_s, f"a quiet slot of {need_s:g} s never fits between silences"
-        while True:
-            now = time.monotonic()
-            clash = [
-                (a, b)
-                for a, b in self.windows()
-                if a - SILENCE_MARGIN_S < now + need_s and b + SILENCE_MARGIN_S > now
-            ]
-            if not clash:
-                break
-            wait_s = clash[0][1] + SILENCE_MARGIN_S - now
-            self.note(f"quiet slot of {need_s:g} s: waiting {wait_s:.1f} s for a silence to pass")
-            time.sleep(max(wait_s, 0.1))
-            self.check_alive()
-        start = time.monotonic()
-        yield
-        end = time.monotonic()
-        hit = [a for a, _ in self.windows() if start <= a - SILENCE_MARGIN_S <= end]
-        assert not hit, (
-            f"the scenario took {end - start:.1f} s, longer than its quiet slot of {need_s:g} s: "
-            "a scheduled silence began meanwhile (raise need_s)"
-        )
-        self.note(f"quiet slot: used {end - start:.1f} s of {need_s:g} s")
+    def inject(self, **event: Any) -> list[dict[str, Any]]:
+        """Inject a fault now (a scenario event without ``at_s``); return what was applied."""
+        injected: list[dict[str, Any]] = self.sim_control({"op": "inject", **event})["injected"]
+        self.note(f"injected {injected}")
+        return injected
 
-    def next_window(self, lead_s: float) -> tuple[float, float]:
-        """The first silence that starts at least ``lead_s`` from now."""
-        now = time.monotonic()
-        for window in self.windows():
-            if window[0] - now >= lead_s:
-                return window
-        pytest.fail("no scheduled silence left: the calendar is too short for this run")
+    def sim_faults(self) -> list[dict[str, Any]]:
+        """The simulator's fault log: ``[{t_s, event, wheel, what}]``."""
+        faults: list[dict[str, Any]] = self.sim_control({"op": "faults"})["faults"]
+        return faults

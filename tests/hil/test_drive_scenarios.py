@@ -11,11 +11,11 @@ the scenarios run in sequence against them, in file order, each restoring the st
 (``clear_faults`` + ``arm``) first.  Both run with :data:`drive_rig.GUEST_OVERRIDES` (50 Hz
 loop, 20 Hz feedback, timeouts of many periods: the guest runs 10-50x slower than a host, the
 simulator needs most of a CPU there, and a stall must not look like a fault; the docstring of
-GUEST_OVERRIDES says why each value).  The simulator cannot take faults at run time,
-so its scenario file makes ``rear_right`` silent for :data:`SILENCE_S` every
-:data:`SILENCE_PERIOD_S`; every scenario runs in a quiet slot between two silences
-(:meth:`drive_rig.Rig.quiet_slot`) and the silent-board scenario waits for the next one.  The
-SIGKILL scenario kills the daemon, so it runs last.
+GUEST_OVERRIDES says why each value), the simulator with a 100 Hz tick (``--tick-hz``; frames
+still leave at their own times).  The simulator starts with a scenario file (``front_left``
+latches OVER_TEMPERATURE once, at once: the first scenario must see it block the arm and clear
+it); the silent board is made silent when the test wants it, through the simulator's control
+socket (``--control``).  The SIGKILL scenario kills the daemon, so it runs last.
 
 Bounds are generous (behaviour, not timing): the guest's scheduling decides when frames move.
 """
@@ -40,7 +40,7 @@ from drive_rig import (
     REST_SPEED_RADPS,
     WHEELS,
     Rig,
-    SilenceCalendar,
+    StartupScenario,
     TruthLog,
     TruthRecord,
     relative_pose,
@@ -55,15 +55,17 @@ from mecanum_drive.client import DriveClientError
 
 pytestmark = pytest.mark.vcan
 
-#: The board the scenario file silences, how long, and when (seconds after the sim starts).
+#: The board made silent through the control socket, and for how long: longer than the
+#: guest's health.status_timeout_s (8 s) and feedback_timeout_s (6 s).
 SILENT_WHEEL = "rear_right"
-SILENCE_S = 15.0
-SILENCE_FIRST_S = 150.0
-SILENCE_PERIOD_S = 100.0
-SILENCE_COUNT = 10
-#: The monitor's listening time: longer than a silence, so every board has rows whatever
-#: the window catches.
-MONITOR_LISTEN_S = 18.0
+SILENCE_S = 12.0
+#: The scenario file's fault: a one-off latch, 1 s after the simulation starts (before the daemon
+#: is ready: it imports for tens of seconds).
+STARTUP_FAULT = StartupScenario("front_left", "over_temperature", 1.0)
+#: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).
+SIM_TICK_HZ = 100
+#: The monitor's listening time, s.
+MONITOR_LISTEN_S = 5.0
 #: A wheel faster than this is turning (0.2 m/s is 2.6 rad/s on the wheel), rad/s.
 MOVING_RADPS = 0.5
 #: Odometry tolerance against the ground truth: a floor plus a share of the path, or of the
@@ -87,15 +89,13 @@ def rig(
     a client connected to the daemon."""
     directory = tmp_path_factory.mktemp("drive")
     config = write_guest_config(directory / "guest.yaml")
-    calendar = SilenceCalendar(
-        SILENT_WHEEL, SILENCE_FIRST_S, SILENCE_PERIOD_S, SILENCE_S, SILENCE_COUNT
-    )
-    scenario = calendar.write(directory / "silences.yaml")
+    scenario = STARTUP_FAULT.write(directory / "startup.yaml")
     truth_path = directory / "truth.jsonl"
-    # The socket in a short directory of its own: AF_UNIX paths have 107 bytes at most, and
+    # The sockets in a short directory of their own: AF_UNIX paths have 107 bytes at most, and
     # a --basetemp may be long or on a file system without sockets (9p in the VM).
     socket_dir = Path(tempfile.mkdtemp(prefix="mecanum-hil-"))
     socket_path = socket_dir / "drive.sock"
+    control_path = socket_dir / "sim.sock"
     bus = ["--config", config, "--interface", "socketcan", "--channel", vcan_channel]
     sim = start_module_process(
         [
@@ -109,6 +109,10 @@ def rig(
             "10",
             "--scenario",
             scenario,
+            "--control",
+            control_path,
+            "--tick-hz",
+            str(SIM_TICK_HZ),
         ],
         label="sim",
     )
@@ -119,8 +123,8 @@ def rig(
         sim=sim,
         daemon=daemon,
         truth=TruthLog(truth_path),
-        calendar=calendar,
         socket_path=socket_path,
+        control_path=control_path,
         config_path=config,
         channel=vcan_channel,
         progress_path=directory / "progress.log",
@@ -201,17 +205,59 @@ def compare_odometry(
     return true_rel
 
 
+def test_scenario_file_fault_blocks_arming_until_cleared(rig: Rig) -> None:
+    """The simulator's scenario file latches OVER_TEMPERATURE on front_left (before the daemon
+    is ready): an arm is held back naming the board and the fault, and nothing moves; after
+    clear_faults the drive arms.  Runs first (the latch is a one-off)."""
+    client = rig.drive_client
+    wait_for(
+        "the scenario's fault in the simulator's fault log",
+        lambda: any(
+            f["event"] == "start" and f["wheel"] == STARTUP_FAULT.wheel for f in rig.sim_faults()
+        ),
+        60.0,
+        alive=rig.check_alive,
+    )
+    assert rig.health()["state"] == "DISABLED"
+    t_arm = time.monotonic()
+    client.arm()
+    last: dict[str, Any] = {}
+
+    def held_back() -> bool:
+        last.update(rig.health())
+        reason = str(last.get("reason"))
+        return "arm" in reason and "front_left: fault OVER_TEMPERATURE" in reason
+
+    wait_for(
+        "the arm held back by front_left's fault",
+        held_back,
+        30.0,
+        alive=rig.check_alive,
+        detail=lambda: f"last health: {last.get('state')}: {last.get('reason')}",
+    )
+    rig.note(f"arm held back: {last['state']}: {last['reason']}")
+    assert last["state"] == "DISABLED", last["reason"]
+    board = next(b for b in last["boards"] if b["wheel"] == STARTUP_FAULT.wheel)
+    assert "OVER_TEMPERATURE" in board["faults"], board
+    rig.drive(0.2, 0.0, 0.0, 1.0)  # a twist while not armed moves nothing
+    assert all(r.max_speed_radps < REST_SPEED_RADPS for r in rig.truth.since(t_arm))
+    client.clear_faults()
+    rig.activate()
+    health = rig.health()
+    assert all(not b["faults"] for b in health["boards"]), health["boards"]
+    rig.halt()
+
+
 def test_drive_square_odometry_matches_ground_truth(rig: Rig) -> None:
     """Four legs forward, each followed by a quarter turn left: the odometry's pose change
     matches the simulator's ground truth (ODOM_* tolerances)."""
-    with rig.quiet_slot(60.0):
-        rig.activate()
-        truth0, odom0 = at_rest_snapshot(rig)
-        for _ in range(4):
-            rig.drive(0.15, 0.0, 0.0, 2.0)
-            rig.drive(0.0, 0.0, 0.5, 3.2)
-        truth1, odom1 = at_rest_snapshot(rig)
-        assert rig.health()["state"] == "ACTIVE"
+    rig.activate()
+    truth0, odom0 = at_rest_snapshot(rig)
+    for _ in range(4):
+        rig.drive(0.15, 0.0, 0.0, 2.0)
+        rig.drive(0.0, 0.0, 0.5, 3.2)
+    truth1, odom1 = at_rest_snapshot(rig)
+    assert rig.health()["state"] == "ACTIVE"
     # What the ground truth did: a path with four left turns.  How far each turn went depends
     # on when the commands got through, so the shape is checked loosely, by the truth itself.
     path = [r for r in rig.truth.records if truth0.t <= r.t <= truth1.t]
@@ -226,11 +272,10 @@ def test_drive_square_odometry_matches_ground_truth(rig: Rig) -> None:
 def test_strafe_odometry_matches_ground_truth(rig: Rig) -> None:
     """A pure sideways move (mecanum strafe to the left): the truth moves along +y only, and
     the odometry follows it."""
-    with rig.quiet_slot(40.0):
-        rig.activate()
-        truth0, odom0 = at_rest_snapshot(rig)
-        rig.drive(0.0, 0.2, 0.0, 3.0)
-        truth1, odom1 = at_rest_snapshot(rig)
+    rig.activate()
+    truth0, odom0 = at_rest_snapshot(rig)
+    rig.drive(0.0, 0.2, 0.0, 3.0)
+    truth1, odom1 = at_rest_snapshot(rig)
     true_rel = compare_odometry(rig, "strafe", truth0, odom0, truth1, odom1, turned_rad=0.0)
     assert true_rel[1] > 0.4, f"strafed only {true_rel[1]:.3f} m to the left"
     assert abs(true_rel[0]) < 0.2 * true_rel[1]
@@ -241,15 +286,14 @@ def test_setpoints_stop_then_wheels_stop(rig: Rig) -> None:
     """The client stops sending while the robot moves: the daemon's setpoint watchdog
     (control.cmd_timeout_s) brings the wheels to rest by itself, and the drive stays ACTIVE
     (the boards keep getting commands; none of them times out)."""
-    with rig.quiet_slot(40.0):
-        rig.activate()
-        timeouts_before = rig.health()["setpoints"]["timeouts"]
-        rig.drive(0.2, 0.0, 0.0, 2.0)
-        last_setpoint = time.monotonic()
-        moving = rig.truth_after(last_setpoint)
-        assert moving.max_speed_radps > MOVING_RADPS, f"not moving: {moving.describe()}"
-        rest = rig.wait_rest(last_setpoint, timeout_s=30.0)
-        health = rig.health()
+    rig.activate()
+    timeouts_before = rig.health()["setpoints"]["timeouts"]
+    rig.drive(0.2, 0.0, 0.0, 2.0)
+    last_setpoint = time.monotonic()
+    moving = rig.truth_after(last_setpoint)
+    assert moving.max_speed_radps > MOVING_RADPS, f"not moving: {moving.describe()}"
+    rest = rig.wait_rest(last_setpoint, timeout_s=30.0)
+    health = rig.health()
     rig.note(f"wheels at rest {rest.t - last_setpoint:.2f} s after the last setpoint")
     assert health["state"] == "ACTIVE", health["reason"]
     assert health["setpoints"]["timeouts"] > timeouts_before
@@ -260,55 +304,54 @@ def test_estop_latches_until_cleared(rig: Rig) -> None:
     """E-stop while driving: every board stops and latches ESTOP; arming is refused until
     clear_faults; after it the drive arms and moves again."""
     client = rig.drive_client
-    with rig.quiet_slot(60.0):
-        rig.activate()
-        rig.drive(0.2, 0.0, 0.0, 1.5)
-        t_estop = time.monotonic()
-        client.estop()
-        rig.wait_state("ESTOP", timeout_s=20.0)
-        rest = rig.wait_rest(t_estop)
-        latched = wait_for(
-            "every board in FAULT with ESTOP",
-            lambda: next(
-                (
-                    r
-                    for r in rig.truth.since(t_estop)
-                    if all(w.state == "FAULT" and "ESTOP" in w.faults for w in r.wheels.values())
-                ),
-                None,
+    rig.activate()
+    rig.drive(0.2, 0.0, 0.0, 1.5)
+    t_estop = time.monotonic()
+    client.estop()
+    rig.wait_state("ESTOP", timeout_s=20.0)
+    rest = rig.wait_rest(t_estop)
+    latched = wait_for(
+        "every board in FAULT with ESTOP",
+        lambda: next(
+            (
+                r
+                for r in rig.truth.since(t_estop)
+                if all(w.state == "FAULT" and "ESTOP" in w.faults for w in r.wheels.values())
             ),
-            30.0,
-            alive=rig.check_alive,
-        )
-        rig.note(f"e-stop: at rest after {rest.t - t_estop:.2f} s; {latched.describe()}")
-        # Latched: an arm is refused and a twist moves nothing.
-        client.arm()
-        t_refused = time.monotonic()
-        rig.drive(0.2, 0.0, 0.0, 1.5)
-        health = rig.health()
-        assert health["state"] == "ESTOP"
-        assert "clear faults first" in health["reason"], health["reason"]
-        assert all(r.max_speed_radps < REST_SPEED_RADPS for r in rig.truth.since(t_refused))
-        # Cleared: the boards go back to IDLE without faults, and the drive works again.
-        t_clear = time.monotonic()
-        client.clear_faults()
-        rig.wait_state("DISABLED", timeout_s=20.0)
-        wait_for(
-            "every board IDLE without faults",
-            lambda: any(
-                all(w.state == "IDLE" and not w.faults for w in r.wheels.values())
-                for r in rig.truth.since(t_clear)
-            ),
-            30.0,
-            alive=rig.check_alive,
-        )
-        rig.activate()
-        rig.drive(0.2, 0.0, 0.0, 1.5)
-        moving = rig.truth_after(time.monotonic())
-        assert moving.max_speed_radps > MOVING_RADPS, (
-            f"not moving after clear + arm: {moving.describe()}"
-        )
-        rig.halt()
+            None,
+        ),
+        30.0,
+        alive=rig.check_alive,
+    )
+    rig.note(f"e-stop: at rest after {rest.t - t_estop:.2f} s; {latched.describe()}")
+    # Latched: an arm is refused and a twist moves nothing.
+    client.arm()
+    t_refused = time.monotonic()
+    rig.drive(0.2, 0.0, 0.0, 1.5)
+    health = rig.health()
+    assert health["state"] == "ESTOP"
+    assert "clear faults first" in health["reason"], health["reason"]
+    assert all(r.max_speed_radps < REST_SPEED_RADPS for r in rig.truth.since(t_refused))
+    # Cleared: the boards go back to IDLE without faults, and the drive works again.
+    t_clear = time.monotonic()
+    client.clear_faults()
+    rig.wait_state("DISABLED", timeout_s=20.0)
+    wait_for(
+        "every board IDLE without faults",
+        lambda: any(
+            all(w.state == "IDLE" and not w.faults for w in r.wheels.values())
+            for r in rig.truth.since(t_clear)
+        ),
+        30.0,
+        alive=rig.check_alive,
+    )
+    rig.activate()
+    rig.drive(0.2, 0.0, 0.0, 1.5)
+    moving = rig.truth_after(time.monotonic())
+    assert moving.max_speed_radps > MOVING_RADPS, (
+        f"not moving after clear + arm: {moving.describe()}"
+    )
+    rig.halt()
 
 
 def _feedback_with_bad_crc(node: int, counter: int) -> can.Message:
@@ -339,44 +382,43 @@ def test_corrupted_frames_are_counted_and_ignored(
     daemon counts each in ``link.decode_errors`` by kind, the board in its ``RejectedFrames``;
     nothing else happens: the drive stays ACTIVE and the wheels keep turning."""
     bus = open_bus()
-    with rig.quiet_slot(45.0):
-        rig.activate()
-        rig.drive(0.15, 0.0, 0.0, 1.0)
-        before = rig.health()
-        rejected_before = {b["wheel"]: b["rejected_frames"] for b in before["boards"]}
-        for k in range(5):
-            bus.send(_feedback_with_bad_crc(1, k))
-            rig.drive(0.15, 0.0, 0.0, 0.1)
-        for _ in range(3):
-            bus.send(_status_too_short(2))
-            rig.drive(0.15, 0.0, 0.0, 0.1)
-        for _ in range(2):  # apart, so never three in a row (that would latch the board)
-            bus.send(_command_with_bad_crc(0))
-            rig.drive(0.15, 0.0, 0.0, 0.3)
-        rig.drive(0.15, 0.0, 0.0, 1.0)
-        moving = rig.truth_after(time.monotonic())
-        last: dict[str, Any] = {}
+    rig.activate()
+    rig.drive(0.15, 0.0, 0.0, 1.0)
+    before = rig.health()
+    rejected_before = {b["wheel"]: b["rejected_frames"] for b in before["boards"]}
+    for k in range(5):
+        bus.send(_feedback_with_bad_crc(1, k))
+        rig.drive(0.15, 0.0, 0.0, 0.1)
+    for _ in range(3):
+        bus.send(_status_too_short(2))
+        rig.drive(0.15, 0.0, 0.0, 0.1)
+    for _ in range(2):  # apart, so never three in a row (that would latch the board)
+        bus.send(_command_with_bad_crc(0))
+        rig.drive(0.15, 0.0, 0.0, 0.3)
+    rig.drive(0.15, 0.0, 0.0, 1.0)
+    moving = rig.truth_after(time.monotonic())
+    last: dict[str, Any] = {}
 
-        def counted() -> bool:
-            last.update(rig.health())
-            errors = last["link"]["decode_errors"]
-            board = next(b for b in last["boards"] if b["wheel"] == "front_left")
-            return (
-                errors.get("CrcError", 0) - before["link"]["decode_errors"].get("CrcError", 0) >= 5
-                and board["rejected_frames"] is not None
-                and (board["rejected_frames"] - rejected_before["front_left"]) % 256 >= 2
-            )
-
-        rig.drive(0.15, 0.0, 0.0, 0.5)
-        wait_for(
-            "the corrupted frames to be counted",
-            counted,
-            30.0,
-            alive=rig.check_alive,
-            detail=lambda: f"health link {last.get('link')}",
+    def counted() -> bool:
+        last.update(rig.health())
+        errors = last["link"]["decode_errors"]
+        board = next(b for b in last["boards"] if b["wheel"] == "front_left")
+        return (
+            errors.get("CrcError", 0) - before["link"]["decode_errors"].get("CrcError", 0) >= 5
+            and board["rejected_frames"] is not None
+            and (board["rejected_frames"] - rejected_before["front_left"]) % 256 >= 2
         )
-        health = dict(last)
-        rig.halt()
+
+    rig.drive(0.15, 0.0, 0.0, 0.5)
+    wait_for(
+        "the corrupted frames to be counted",
+        counted,
+        30.0,
+        alive=rig.check_alive,
+        detail=lambda: f"health link {last.get('link')}",
+    )
+    health = dict(last)
+    rig.halt()
     errors_before = before["link"]["decode_errors"]
     errors = health["link"]["decode_errors"]
     delta = {
@@ -397,42 +439,60 @@ def test_corrupted_frames_are_counted_and_ignored(
 
 
 def test_silent_board_faults_the_drive_and_stops_every_wheel(rig: Rig) -> None:
-    """The scenario file silences rear_right (no feedback, no status) for SILENCE_S: the
-    daemon, driving, goes to FAULT naming the board and zeroes every wheel; it stays in FAULT
-    when the board talks again (recovery is explicit), and clear_faults + arm recover."""
-    start, end = rig.next_window(lead_s=25.0)
-    wait_s = start - 20.0 - time.monotonic()
-    rig.note(f"waiting {wait_s:.1f} s for the next scheduled silence")
-    if wait_s > 20.0:  # time enough for the monitor's imports: its scenario needs no more
-        rig.start_monitor(MONITOR_LISTEN_S)
-    time.sleep(max(0.0, wait_s))
+    """While the robot drives, rear_right goes silent (no feedback, no status) for SILENCE_S,
+    injected through the simulator's control socket: the daemon goes to FAULT naming the board
+    and zeroes every wheel; it stays in FAULT when the board talks again (recovery is
+    explicit), and clear_faults + arm recover."""
     rig.activate()
-    assert time.monotonic() < start - 1.0, "activation took too long for this silence"
+    rig.drive(0.1, 0.0, 0.0, 1.0)
+    (injected,) = rig.inject(
+        fault="silence", wheel=SILENT_WHEEL, frames="all", duration_s=SILENCE_S
+    )
+    t_silent = time.monotonic()
     state = "ACTIVE"
-    while state == "ACTIVE" and time.monotonic() < end + 20.0:
+    while state == "ACTIVE" and time.monotonic() < t_silent + SILENCE_S + 20.0:
         rig.drive(0.1, 0.0, 0.0, 0.5)
         state = rig.health()["state"]
     t_fault = time.monotonic()
     health = rig.wait_state("FAULT", timeout_s=5.0)
-    rig.note(f"FAULT {t_fault - start:+.2f} s after the silence began: {health['reason']}")
+    rig.note(f"FAULT {t_fault - t_silent:+.2f} s after the silence began: {health['reason']}")
     assert SILENT_WHEEL in health["reason"], health["reason"]
-    assert t_fault > start, "the drive faulted before the silence"
     rest = rig.wait_rest(t_fault)
     rig.note(f"every wheel at rest {rest.t - t_fault:.2f} s after the fault: {rest.describe()}")
     # After the silence the board is back, and the drive is still in FAULT until cleared.
-    time.sleep(max(0.0, end + 2.0 - time.monotonic()))
-    health = rig.health()
+    wait_for(
+        "the end of the silence in the simulator's fault log",
+        lambda: any(
+            f["event"] == "end" and f["wheel"] == SILENT_WHEEL and f["t_s"] >= injected["at_s"]
+            for f in rig.sim_faults()
+        ),
+        SILENCE_S + 60.0,
+        alive=rig.check_alive,
+    )
+    silent: dict[str, Any] = {}
+
+    def board_back() -> bool:
+        health.update(rig.health())
+        silent.update(next(b for b in health["boards"] if b["wheel"] == SILENT_WHEEL))
+        return silent["status_age_s"] is not None and silent["status_age_s"] < 2.0
+
+    wait_for(
+        f"fresh status from {SILENT_WHEEL}",
+        board_back,
+        30.0,
+        alive=rig.check_alive,
+        detail=lambda: str(silent),
+    )
     assert health["state"] == "FAULT", health["reason"]
-    silent = next(b for b in health["boards"] if b["wheel"] == SILENT_WHEEL)
-    assert silent["status_age_s"] is not None, silent
-    assert silent["status_age_s"] < 2.0, silent
     rig.activate()
+    rig.halt()
 
 
 def test_monitor_decodes_the_live_bus(rig: Rig) -> None:
-    """``mecanum-drive monitor --once`` (listening MONITOR_LISTEN_S; started during the idle
-    wait of the silent-board scenario if that ran) prints a row per board for WheelFeedback,
-    WheelStatus and WheelCommand, every one with frames and clean checks."""
+    """``mecanum-drive monitor --once`` (a fourth process, listening MONITOR_LISTEN_S) prints a
+    row per board for WheelFeedback, WheelStatus and WheelCommand, every one with frames and
+    clean checks."""
+    rig.activate()
     monitor = rig.start_monitor(MONITOR_LISTEN_S)
     status = monitor.wait(timeout=300.0)
     out = monitor.stdout_text()
@@ -459,40 +519,38 @@ def test_daemon_sigkill_board_watchdogs_stop_the_wheels(rig: Rig) -> None:
     board's own command watchdog (firmware.command_timeout_s) stops its wheel and latches
     COMMAND_TIMEOUT (the truth log shows speeds -> 0 and every board in FAULT).  Runs last: the
     daemon is gone afterwards."""
-    with rig.quiet_slot(40.0):
-        rig.activate()
-        rig.drive(0.2, 0.0, 0.0, 2.0)
-        moving = rig.truth_after(time.monotonic())
-        assert moving.max_speed_radps > MOVING_RADPS, f"not moving: {moving.describe()}"
-        health = rig.health()
-        assert health["state"] == "ACTIVE", health["reason"]
-        t_kill = time.monotonic()
-        os.kill(rig.daemon.pid, signal.SIGKILL)
-        assert rig.daemon.wait(timeout=30.0) == -signal.SIGKILL
-        rig.close()
+    rig.activate()
+    rig.drive(0.2, 0.0, 0.0, 2.0)
+    moving = rig.truth_after(time.monotonic())
+    assert moving.max_speed_radps > MOVING_RADPS, f"not moving: {moving.describe()}"
+    health = rig.health()
+    assert health["state"] == "ACTIVE", health["reason"]
+    t_kill = time.monotonic()
+    os.kill(rig.daemon.pid, signal.SIGKILL)
+    assert rig.daemon.wait(timeout=30.0) == -signal.SIGKILL
+    rig.close()
 
-        def sim_alive() -> None:
-            if rig.sim.poll() is not None:
-                pytest.fail(f"the simulator exited: {rig.sim.stderr_text()[-2000:]}")
+    def sim_alive() -> None:
+        if rig.sim.poll() is not None:
+            pytest.fail(f"the simulator exited: {rig.sim.stderr_text()[-2000:]}")
 
-        stopped = wait_for(
-            "every board at rest in FAULT with COMMAND_TIMEOUT",
-            lambda: next(
-                (
-                    r
-                    for r in rig.truth.since(t_kill)
-                    if r.max_speed_radps < REST_SPEED_RADPS
-                    and all(
-                        w.state == "FAULT" and "COMMAND_TIMEOUT" in w.faults
-                        for w in r.wheels.values()
-                    )
-                ),
-                None,
+    stopped = wait_for(
+        "every board at rest in FAULT with COMMAND_TIMEOUT",
+        lambda: next(
+            (
+                r
+                for r in rig.truth.since(t_kill)
+                if r.max_speed_radps < REST_SPEED_RADPS
+                and all(
+                    w.state == "FAULT" and "COMMAND_TIMEOUT" in w.faults for w in r.wheels.values()
+                )
             ),
-            30.0,
-            alive=sim_alive,
-            detail=rig.truth_detail,
-        )
+            None,
+        ),
+        30.0,
+        alive=sim_alive,
+        detail=rig.truth_detail,
+    )
     rig.note(
         f"after SIGKILL: every board at rest in FAULT/COMMAND_TIMEOUT "
         f"{stopped.t - t_kill:.2f} s later"
