@@ -69,14 +69,15 @@ MONITOR_LISTEN_S = 5.0
 #: A wheel faster than this is turning (0.2 m/s is 2.6 rad/s on the wheel), rad/s.
 MOVING_RADPS = 0.5
 #: Odometry tolerance against the ground truth: a floor plus a share of the path, or of the
-#: angle turned.  Loose: in the guest the feedback's timing is perturbed by scheduling (the
-#: daemon stamps a frame when its reader gets to it, the simulator falls behind at times),
-#: and a turn then looks like a slipping wheel to the filter.  On a host the same square is
-#: within a few millimetres and 0.04 rad; accuracy is measured there (docs/odometry.md).
+#: angle turned.  Generous: in the guest the simulator falls behind at times, so feedback
+#: leaves late and in bursts (the daemon times samples by the kernel's receive stamp, which
+#: cannot know that), and a turn then looks like a slipping wheel to the filter.  Measured in
+#: the guest: square 0.03 m / 0.08 rad, strafe 0.02 m (docs/hil.md); on a host the same square
+#: is within a few millimetres and 0.04 rad; accuracy is measured there (docs/odometry.md).
 ODOM_POS_FLOOR_M = 0.1
 ODOM_POS_PER_M = 0.1
 ODOM_HEADING_FLOOR_RAD = 0.1
-ODOM_HEADING_PER_RAD = 0.1
+ODOM_HEADING_PER_RAD = 0.05
 
 
 @pytest.fixture(scope="module")
