@@ -40,6 +40,8 @@ MAX_HEADING_ERROR_DEG = 3.0
 MIN_PATH_FRACTION = 0.8
 #: See :func:`_demo_config`.
 DEMO_COMMAND_TIMEOUT_S = 0.25
+DEMO_FEEDBACK_TIMEOUT_S = 0.5
+DEMO_STATUS_TIMEOUT_S = 1.0
 #: How often the demo re-sends its twist and reads events, Hz.
 SEND_HZ = 20.0
 STARTUP_TIMEOUT_S = 30.0
@@ -265,12 +267,23 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"demo failed: {exc}", file=sys.stderr)
                 print(log_path.read_text(encoding="utf-8")[-4000:], file=sys.stderr)
                 return 1
+            except BaseException:
+                # Ctrl-C, a closed stdout (demo | head), a bug: never leave the daemon behind.
+                _stop_daemon(proc)
+                raise
             status = _stop_daemon(proc)
+        daemon_log = log_path.read_text(encoding="utf-8")
         if status != 0:
             print(f"the daemon exited with status {status} (expected 0)", file=sys.stderr)
-            print(log_path.read_text(encoding="utf-8")[-4000:], file=sys.stderr)
+            print(daemon_log[-4000:], file=sys.stderr)
             return 1
-    return _report(samples, health, args.out / "demo_track.png")
+    result = _report(samples, health, args.out / "demo_track.png")
+    if result != 0:
+        # What the daemon saw, for whoever has to find out why (its warnings name the cause).
+        print("the daemon's last log lines:", file=sys.stderr)
+        print("\n".join(daemon_log.splitlines()[-40:]), file=sys.stderr)
+        print(f"link: {health.get('link')}", file=sys.stderr)
+    return result
 
 
 def _run_course(
@@ -281,6 +294,11 @@ def _run_course(
         print(
             f"daemon: {info['server']}, API v{info['api_version']}, robot {info['robot_name']!r}, "
             f"loop {info['loop_hz']:g} Hz, simulate={info['simulate']}"
+        )
+        print(
+            f"demo settings: board command timeout >= {DEMO_COMMAND_TIMEOUT_S:g} s, host "
+            f"feedback/status staleness >= {DEMO_FEEDBACK_TIMEOUT_S:g}/{DEMO_STATUS_TIMEOUT_S:g} s "
+            "(defaults 0.1 s, 0.2/0.35 s: one process runs host and simulated boards here)"
         )
         samples = _drive(client)
         health = client.health()
@@ -332,10 +350,13 @@ def _report(samples: Sequence[Sample], health: dict[str, Any], plot_path: Path) 
 
 def _demo_config(source: Path, target: Path) -> Path:
     """The configuration with the simulated boards' command timeout at least
-    :data:`DEMO_COMMAND_TIMEOUT_S`: the demo runs the host and the simulated boards in one
-    process on whatever machine it is given, and a busy, shared machine can stall a process for
-    100 ms (the default firmware timeout), which would rightly fault a real board.  Everything
-    else is the given file."""
+    :data:`DEMO_COMMAND_TIMEOUT_S` and the host's staleness limits at least
+    :data:`DEMO_FEEDBACK_TIMEOUT_S` / :data:`DEMO_STATUS_TIMEOUT_S`: the demo runs the host and
+    the simulated boards in one process on whatever machine it is given, and on a busy, shared
+    machine the simulated boards' thread has been seen to send nothing for 0.2-0.35 s (the
+    default limits, which would rightly fault a real board) while the control loop kept its
+    time.  The demo shows driving and odometry; fault detection has tests of its own.
+    Everything else is the given file."""
     import yaml
 
     data = yaml.safe_load(source.read_text(encoding="utf-8"))
@@ -344,6 +365,14 @@ def _demo_config(source: Path, target: Path) -> Path:
         float(firmware.get("command_timeout_s", 0.1)), DEMO_COMMAND_TIMEOUT_S
     )
     data["firmware"] = firmware
+    health = data.setdefault("health", {}) or {}
+    health["feedback_timeout_s"] = max(
+        float(health.get("feedback_timeout_s", 0.2)), DEMO_FEEDBACK_TIMEOUT_S
+    )
+    health["status_timeout_s"] = max(
+        float(health.get("status_timeout_s", 0.35)), DEMO_STATUS_TIMEOUT_S
+    )
+    data["health"] = health
     target.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return target
 

@@ -108,7 +108,16 @@ def _start(
 
 @pytest.fixture
 def daemon(tmp_path: Path) -> Iterator[Daemon]:
-    d = _start(tmp_path)
+    # Tolerant staleness limits and board watchdog: these tests are about the daemon's process,
+    # socket and API, not fault detection (tests/test_drive_integration.py), and on this shared
+    # machine the in-process simulated boards have fallen silent for 0.35 s while the loop kept
+    # time ("status stale (0.353 s > 0.35 s)" right after an arm).
+    config = _config_file(tmp_path)
+    data = yaml.safe_load(config.read_text())
+    data["health"].update(status_timeout_s=1.0, feedback_timeout_s=0.5)
+    data["firmware"].update(command_timeout_s=0.3)
+    config.write_text(yaml.safe_dump(data))
+    d = _start(tmp_path, "--config", str(config))
     try:
         yield d
     finally:
