@@ -158,6 +158,9 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
         assert x1 > 0.1  # 0.3 m/s for 1 s, less the acceleration ramp
         truth_x = c.latest["truth"]["data"]["pose"]["x"]
         assert abs(truth_x - x1) < 0.05
+        sim = c.health()["sim"]  # the simulated boards' counters, with --simulate
+        assert sim["frames_sent"] > 0 and sim["frames_received"] > 0, sim
+        assert sim["send_errors"] == 0, sim
 
         c.estop()
         health = c.wait_state("ESTOP", timeout_s=2.0)

@@ -161,6 +161,7 @@ class DaemonBackend:
         data["simulate"] = self._sim is not None
         if self._sim is not None:
             data["truth"] = self._truth(full=False)
+            data["sim"] = dataclasses.asdict(self._sim.stats)
         self._health_cache = (now, data)
         return dict(data)
 
