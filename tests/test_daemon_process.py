@@ -159,7 +159,8 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
         truth_x = c.latest["truth"]["data"]["pose"]["x"]
         assert abs(truth_x - x1) < 0.05
         sim = c.health()["sim"]  # the simulated boards' counters, with --simulate
-        assert sim["frames_sent"] > 0 and sim["frames_received"] > 0, sim
+        assert sim["frames_sent"] > 0, sim
+        assert sim["frames_received"] > 0, sim
         assert sim["send_errors"] == 0, sim
 
         c.estop()

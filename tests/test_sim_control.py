@@ -16,6 +16,7 @@ from pathlib import Path
 
 import can
 import pytest
+from test_sim_cli import sim_command
 
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.errors import MecanumDriveError
@@ -30,9 +31,6 @@ from mecanum_drive.sim.faults import LatchFault, SilenceFrames
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
 from mecanum_drive.wheels import WHEEL_ORDER, Wheel
-
-REPO = Path(__file__).resolve().parent.parent
-CONFIG = REPO / "config" / "robot.yaml"
 
 
 def request(**fields: object) -> bytes:
@@ -234,24 +232,7 @@ def test_server_refuses_a_path_that_is_not_a_socket(runner: SimRunner, tmp_path:
 def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
     base = [sys.executable, "-m", "mecanum_drive"]
     sim = subprocess.Popen(
-        [
-            *base,
-            "--log-level",
-            "info",
-            "sim",
-            "--config",
-            str(CONFIG),
-            "--interface",
-            "virtual",
-            "--channel",
-            f"cli-{uuid.uuid4().hex[:6]}",
-            "--control",
-            socket_path,
-            "--duration",
-            "30",
-            "--tick-hz",
-            "200",
-        ],
+        sim_command("--control", socket_path, "--duration", "30", "--tick-hz", "200"),
         stderr=subprocess.PIPE,
         text=True,
     )
