@@ -253,7 +253,9 @@ class CanDriveHardware:
 
     def _counter_ok(self, kind: type, wheel: Wheel | None, counter: int) -> bool:
         """Classify the alive counter; a repeated counter means a stuck sender: drop it."""
-        checker = self._checkers.setdefault((kind, wheel), AliveCounterChecker())
+        checker = self._checkers.get((kind, wheel))
+        if checker is None:  # (not setdefault: that would build a checker for every frame)
+            checker = self._checkers[(kind, wheel)] = AliveCounterChecker()
         result = checker.check(counter)
         if result.status is CounterStatus.REPEATED:
             self._rx.counter_repeats += 1

@@ -258,7 +258,9 @@ def replay_odometry(
     state = _ReplayState()
 
     def counter_ok(kind: str, wheel: Wheel | None, counter: int) -> bool:
-        checker = checkers.setdefault((kind, wheel), AliveCounterChecker())
+        checker = checkers.get((kind, wheel))
+        if checker is None:  # (not setdefault: that would build a checker for every frame)
+            checker = checkers[(kind, wheel)] = AliveCounterChecker()
         if checker.check(counter).status is CounterStatus.REPEATED:
             stats.counter_repeats += 1
             return False
