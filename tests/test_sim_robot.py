@@ -371,3 +371,39 @@ def test_robot_stepped_only_at_its_events_sends_the_same_frames(cfg: RobotConfig
     fine, lazy = run(at_events=False), run(at_events=True)
     assert len(fine) > 4 * 80
     assert lazy == fine
+
+
+def _accelerate_and_turn(cfg: RobotConfig, truth_step_s: float) -> tuple[float, float, float]:
+    """Pose after 0.9 s of a turning drive whose wheels are acceleration-limited for different
+    times (their speed ratios change: the truth then depends on its step), the robot advanced
+    in one call per command (every 0.09 s, inside the boards' 0.1 s command timeout)."""
+    cfg = cfg.replace(
+        sim=dataclasses.replace(cfg.sim, max_wheel_accel_radps2=15.0, truth_step_s=truth_step_s),
+        firmware=dataclasses.replace(cfg.firmware, feedback_period_s=0.1, status_period_s=0.5),
+    )
+    robot = SimulatedRobot(cfg)
+    robot.start(0.0)
+    robot.receive(0.001, *board_control(ARM, 0, None))
+    speeds = board_speeds_for(robot.kinematics, cfg, 0.4, 0.0, 1.5)
+    for k in range(10):
+        t = 0.002 + 0.09 * k
+        for wheel in WHEEL_ORDER:
+            node = cfg.wheels[wheel].node_id
+            robot.receive(t, *wheel_command(node, speeds[wheel], k % 16))
+        robot.advance(t + 0.09)
+    pose = robot.truth().pose
+    return pose.x, pose.y, pose.theta
+
+
+def test_robot_truth_step_sets_the_path_approximation(cfg: RobotConfig) -> None:
+    reference = np.array(_accelerate_and_turn(cfg, 0.0001))
+    fine = np.array(_accelerate_and_turn(cfg, 0.001))  # the default
+    coarse = np.array(_accelerate_and_turn(cfg, 0.05))
+    assert reference[0] > 0.1  # it really drove
+    fine_error = float(np.max(np.abs(fine - reference)))
+    coarse_error = float(np.max(np.abs(coarse - reference)))
+    # The setting takes effect (a coarser step is a coarser path) and stays an approximation
+    # of the same path: 3e-5 at 50 ms, 2e-8 at the 1 ms default (measured; deterministic).
+    assert coarse_error > 1e-5
+    assert fine_error < coarse_error / 10
+    assert coarse_error < 0.01
