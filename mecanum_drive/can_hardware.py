@@ -67,6 +67,8 @@ CAN_ERR_BUSOFF = 0x40
 CAN_ERR_RESTARTED = 0x100
 #: How long one ``recv`` waits; bounds how stale the heartbeat gets on a quiet bus.
 RECV_TIMEOUT_S = 0.02
+#: A gap this long between two of the reader's wake-ups logs a warning (throttled), s.
+READER_STALL_WARN_S = 0.1
 #: A bus timestamp is used for a frame when it falls this far before the reading, at most, s
 #: (older: a wrong clock, e.g. a device's own epoch; the reading's time is used instead) ...
 MAX_BUS_STAMP_AGE_S = 2.0
@@ -141,6 +143,7 @@ class CanDriveHardware:
         self._running = threading.Event()
         self._send_log = ThrottledLogger(log, interval_s=5.0)
         self._recv_log = ThrottledLogger(log, interval_s=5.0)
+        self._stall_log = ThrottledLogger(log, interval_s=5.0)
         self._running.set()
         self._thread = threading.Thread(target=self._reader, name="mecanum-can-rx", daemon=True)
         self._thread.start()
@@ -177,6 +180,11 @@ class CanDriveHardware:
                 self._heartbeat_s = self._clock()
                 continue
             now = self._clock()
+            if now - self._heartbeat_s > READER_STALL_WARN_S:
+                self._stall_log.warning(
+                    "receive thread stalled %.0f ms (the process or machine did not run it)",
+                    (now - self._heartbeat_s) * 1000.0,
+                )
             self._heartbeat_s = now
             if msg is None:
                 continue

@@ -283,6 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("the daemon's last log lines:", file=sys.stderr)
         print("\n".join(daemon_log.splitlines()[-40:]), file=sys.stderr)
         print(f"link: {health.get('link')}", file=sys.stderr)
+        print(f"simulated boards' thread: {health.get('sim')}", file=sys.stderr)
     return result
 
 

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 #: Seconds between two log lines about the same kind of bus error.
 _LOG_EVERY_S = 5.0
+#: A thread this far behind its own deadline logs a warning (throttled), s.
+_STALL_WARN_S = 0.1
 #: Frames taken from the bus per iteration once the loop is past its deadline.
 _MAX_LATE_READS = 32
 
@@ -273,6 +275,15 @@ class SimRunner:
                     # A short stall: send what fell due (a few frames back to back, counters
                     # without gaps); a long one (process stopped): the newest frame of each id.
                     frames = robot.step(now, coalesce=late > self._max_backlog_s)
+            if late > _STALL_WARN_S:
+                # A real board never stops for this long: say so, since the host will see
+                # its frames go stale (and cannot tell a stalled simulator from a dead board).
+                self._log_throttled(
+                    "stall",
+                    "simulator thread %.0f ms behind its schedule (the process or machine did "
+                    "not run it, or it cannot keep up): frames due meanwhile leave late",
+                    late * 1000.0,
+                )
             for arbitration_id, data in frames:
                 try:
                     self.bus.send(
