@@ -56,6 +56,7 @@ health:
   status_timeout_s: 0.35      # no WheelStatus within this -> board stale -> FAULT
   feedback_timeout_s: 0.2     # no WheelFeedback within this while ACTIVE -> FAULT (20 periods)
   arming_timeout_s: 1.0       # not all boards armed within this -> FAULT
+  receiver_timeout_s: 0.25    # host receive thread silent this long (it wakes every 20 ms) -> FAULT
 
 # What the wheel boards' firmware is configured to do (the simulator does the same).
 firmware:

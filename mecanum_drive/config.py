@@ -203,6 +203,9 @@ class HealthConfig:
     feedback_timeout_s: float = bounded(0.2, gt=0.0, le=10.0)
     #: ARMING gives up (FAULT) if not all boards report armed within this time.
     arming_timeout_s: float = bounded(1.0, gt=0.0, le=30.0)
+    #: The host's receive thread not heard from within this time (it wakes at least every
+    #: 20 ms, frames or not): the receive path is dead or hung (FAULT).
+    receiver_timeout_s: float = bounded(0.25, ge=0.05, le=10.0)
 
 
 @dataclass(frozen=True, slots=True)

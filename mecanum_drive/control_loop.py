@@ -39,9 +39,6 @@ from mecanum_drive.wheels import WHEEL_ORDER, WheelSpeeds
 
 log = logging.getLogger(__name__)
 
-#: A receiver whose heartbeat is older than this is dead or hung.
-RECEIVER_DEAD_S = 0.25
-
 CycleObserver = Callable[[float, CycleResult, RxSnapshot], None]
 
 
@@ -72,6 +69,7 @@ class DriveLoop:
         self._ctl = DriveController(cfg)
         self._lock = threading.Lock()
         self._period_s = 1.0 / cfg.control.loop_hz
+        self._receiver_timeout_s = cfg.health.receiver_timeout_s
         self._lateness = TimingWindow()
         self._cpu = TimingWindow()
         self._cycles = 0
@@ -181,7 +179,7 @@ class DriveLoop:
         dt = self._period_s if self._last_now_s is None else now_s - self._last_now_s
         self._last_now_s = now_s
         snap = self._hw.snapshot()
-        alive = now_s - snap.receiver_heartbeat_s <= RECEIVER_DEAD_S
+        alive = now_s - snap.receiver_heartbeat_s <= self._receiver_timeout_s
         self._receiver_alive = alive
         try:
             with self._lock:

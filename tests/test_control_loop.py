@@ -3,6 +3,7 @@ and the CAN port over python-can's virtual bus with hand-written frames."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Iterator, Sequence
@@ -45,6 +46,8 @@ class FakeHardware:
         self.closed = False
         self.silent: set[Wheel] = set()
         self.last_seen: dict[Wheel, float] = {}
+        #: When set, the receive thread's heartbeat stops at this time (a hung reader).
+        self.heartbeat_stopped_at: float | None = None
 
     def send(self, messages: Sequence[Message]) -> int:
         self.sent.extend(messages)
@@ -70,7 +73,8 @@ class FakeHardware:
             for w, seen in self.last_seen.items()
         }
         feedback = {w: FeedbackSample(0, 0.0, flags, 0, seen) for w, seen in self.last_seen.items()}
-        return RxSnapshot(feedback, status, None, self.now, LinkStats())
+        heartbeat = self.now if self.heartbeat_stopped_at is None else self.heartbeat_stopped_at
+        return RxSnapshot(feedback, status, None, heartbeat, LinkStats())
 
     def close(self) -> None:
         self.closed = True
@@ -125,6 +129,33 @@ def test_silent_board_faults_within_status_timeout_plus_two_cycles(
     assert all(
         c.velocity_radps == 0.0 and c.mode is CommandMode.HOLD for c in commands(hw.sent[-5:])
     )
+
+
+@pytest.mark.parametrize("receiver_timeout_s", [0.25, 0.6])
+def test_hung_receiver_faults_after_health_receiver_timeout(
+    robot_config: RobotConfig, receiver_timeout_s: float
+) -> None:
+    cfg = robot_config.replace(
+        health=dataclasses.replace(robot_config.health, receiver_timeout_s=receiver_timeout_s)
+    )
+    hw = FakeHardware(cfg)
+    loop = DriveLoop(cfg, hw, clock=lambda: hw.now, realtime=False)
+    loop.request(Request.ARM)
+    t = 0.0
+    for _ in range(50):
+        t += 0.01
+        hw.now = t
+        loop.run_cycle(t)
+    assert loop.state is DriveState.ACTIVE
+    hw.heartbeat_stopped_at = t  # the boards' frames still look fresh: only the reader hangs
+    stopped = t
+    while loop.state is DriveState.ACTIVE:
+        t += 0.01
+        hw.now = t
+        loop.run_cycle(t)
+        assert t - stopped < 2.0
+    assert receiver_timeout_s < t - stopped <= receiver_timeout_s + 0.015
+    assert loop.health().reason == "receive path dead (no frames processed)"
 
 
 def test_exception_in_cycle_faults_and_commands_zero(robot_config: RobotConfig) -> None:

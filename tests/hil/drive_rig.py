@@ -58,10 +58,16 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # speed, a truth step of 10 ms (default 1 ms) costs a tenth (the motors are integrated
     # exactly anyway; only the truth's path is approximated, far below these tolerances).
     "sim": {"motor_time_constant_s": 0.01, "truth_step_s": 0.01},
-    # Staleness limits of many periods (default 0.35 s / 0.1 s / 1 s): only a board that really
-    # stops sending (the scheduled silence, longer than these) may fault the drive, not a
-    # simulator that is a few seconds behind.
-    "health": {"status_timeout_s": 8.0, "feedback_timeout_s": 6.0, "arming_timeout_s": 20.0},
+    # Staleness limits of many periods (default 0.35 s / 0.2 s / 1 s): only a board that really
+    # stops sending (the injected silence, longer than these) may fault the drive, not a
+    # simulator that is a few seconds behind.  The daemon's receive thread, too, may not run
+    # for a while (default 0.25 s).
+    "health": {
+        "status_timeout_s": 8.0,
+        "feedback_timeout_s": 6.0,
+        "arming_timeout_s": 20.0,
+        "receiver_timeout_s": 5.0,
+    },
     # A wheel whose feedback stalls must be integrated across the gap, not re-synchronised with
     # the motion in it lost (default 0.5 s; 10 s is the schema's maximum); and a burst of late
     # samples must not look like a reboot (default 60 rad/s; the simulated motors cannot exceed
