@@ -87,6 +87,10 @@ class EncoderTracker:
         re-synchronises the tracker (the motion in the gap is unknown).
     :param jump_slack_counts: counts always allowed on top of ``jump_limit_radps * dt``
         (encoder noise around a standstill).
+    :param min_interval_s: the least ``dt`` the plausibility check assumes: the board's
+        feedback period.  Two frames of one board are that far apart on its own clock even when
+        they reach the host back to back (a sender or a reader that fell behind), so their
+        stamps' difference must not make ordinary motion look like a jump.
     """
 
     __slots__ = (
@@ -99,6 +103,7 @@ class EncoderTracker:
         "_last_delta_counts",
         "_last_stamp_s",
         "_max_interval_s",
+        "_min_interval_s",
         "_unwrapped_counts",
         "gap_resyncs",
         "ignored_samples",
@@ -114,6 +119,7 @@ class EncoderTracker:
         jump_limit_radps: float = 50.0,
         max_interval_s: float = 0.5,
         jump_slack_counts: int = 8,
+        min_interval_s: float = 0.0,
     ) -> None:
         if not (math.isfinite(counts_per_wheel_rad) and counts_per_wheel_rad > 0.0):
             raise ValueError(f"counts_per_wheel_rad must be > 0, got {counts_per_wheel_rad!r}")
@@ -125,11 +131,16 @@ class EncoderTracker:
             raise ValueError(f"max_interval_s must be > 0, got {max_interval_s!r}")
         if jump_slack_counts < 0:
             raise ValueError(f"jump_slack_counts must be >= 0, got {jump_slack_counts!r}")
+        if not (math.isfinite(min_interval_s) and 0.0 <= min_interval_s <= max_interval_s):
+            raise ValueError(
+                f"min_interval_s must be in [0, max_interval_s], got {min_interval_s!r}"
+            )
         self._counts_per_rad = float(counts_per_wheel_rad)
         self._direction = direction
         self._jump_limit_counts_ps = jump_limit_radps * self._counts_per_rad
         self._max_interval_s = float(max_interval_s)
         self._jump_slack_counts = int(jump_slack_counts)
+        self._min_interval_s = float(min_interval_s)
         self._last_counts: int | None = None
         self._last_stamp_s = -math.inf
         self._unwrapped_counts = 0
@@ -238,7 +249,10 @@ class EncoderTracker:
             self.gap_resyncs += 1
             self.last_event = EncoderEvent.RESYNC_GAP
             return None
-        if abs(delta_counts) > self._jump_limit_counts_ps * interval_s + self._jump_slack_counts:
+        # Two samples of one board are at least a feedback period apart on the board's clock,
+        # however close their host stamps (a burst of late frames): bound the motion by that.
+        plausible_s = interval_s if interval_s > self._min_interval_s else self._min_interval_s
+        if abs(delta_counts) > self._jump_limit_counts_ps * plausible_s + self._jump_slack_counts:
             self.jump_resyncs += 1
             self.last_event = EncoderEvent.RESYNC_JUMP
             return None

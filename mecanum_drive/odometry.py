@@ -213,6 +213,7 @@ class Odometry:
                 wheels[w].direction,
                 jump_limit_radps=config.encoder_jump_limit_radps,
                 max_interval_s=config.max_sample_interval_s,
+                min_interval_s=min(self._period_s, config.max_sample_interval_s),
             )
             for w in WHEEL_ORDER
         )

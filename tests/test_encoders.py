@@ -110,6 +110,31 @@ def test_tracker_fast_but_plausible_motion_is_not_a_jump() -> None:
     assert tracker.update(counts, 0.01) is not None
 
 
+def test_tracker_frames_arriving_back_to_back_are_not_a_jump() -> None:
+    # 10 rad/s, feedback every 10 ms; one frame reaches the host 9.99 ms late, right before the
+    # next: their stamps are 10 us apart, but they are a period apart on the board's clock.
+    per_step = round(10.0 * CPR * 0.01)
+    stamps = (0.00, 0.01, 0.02 + 0.00999, 0.03, 0.04)
+    plain = EncoderTracker(CPR, jump_limit_radps=60.0)
+    floored = EncoderTracker(CPR, jump_limit_radps=60.0, min_interval_s=0.01)
+    for k, stamp in enumerate(stamps):
+        plain.update(5_000_000 + k * per_step, stamp)
+        floored.update(5_000_000 + k * per_step, stamp)
+    assert plain.jump_resyncs == 1  # by the stamps alone: 900 counts in 10 us
+    assert floored.jump_resyncs == 0
+    assert floored.angle_rad == pytest.approx((5_000_000 + 4 * per_step) / CPR)
+    # A reboot is still a jump, however far apart the frames.
+    assert floored.update(0, 0.05) is None
+    assert floored.last_event is EncoderEvent.RESYNC_JUMP
+
+
+def test_tracker_rejects_a_bad_min_interval() -> None:
+    with pytest.raises(ValueError, match="min_interval_s"):
+        EncoderTracker(CPR, max_interval_s=0.5, min_interval_s=1.0)
+    with pytest.raises(ValueError, match="min_interval_s"):
+        EncoderTracker(CPR, min_interval_s=-0.01)
+
+
 def test_tracker_gap_resyncs() -> None:
     tracker = EncoderTracker(CPR, max_interval_s=0.5)
     tracker.update(0, 0.0)

@@ -127,6 +127,27 @@ def test_odometry_follows_an_arc_exactly(odom: Odometry, wheels: FakeWheels) -> 
     assert (twist.vx, twist.vy, twist.wz) == pytest.approx((0.5, 0.2, 0.4), abs=0.01)
 
 
+def test_odometry_late_frames_reaching_the_host_back_to_back_lose_no_motion(
+    odom: Odometry, wheels: FakeWheels
+) -> None:
+    # Every 5th cycle front_left's frame is stamped 9.9 ms late, so it and the next one come
+    # 0.1 ms apart (a sender or reader that fell behind).  Their motion is still motion.
+    _prime(odom, wheels)
+    for k in range(1, 301):
+        t = k * DT
+        wheels.step((0.1, 0.0, 1.0), DT, (0.0, 0.0, 0.0, 0.0))
+        late = 0.0099 if k % 5 == 0 else 0.0
+        samples = {
+            w: WheelSample(wheels.counts(i), 0.0, t + (late if w is FL else 0.0))
+            for i, w in enumerate(WHEEL_ORDER)
+        }
+        odom.update(t, samples)
+    assert odom.counters.encoder_resyncs == 0
+    pos_err, yaw_err = _pose_error(odom, wheels.truth)
+    assert yaw_err < 0.02  # of 3 rad turned
+    assert pos_err < 0.01
+
+
 def test_odometry_missed_frame_waits_for_the_late_wheel(odom: Odometry, wheels: FakeWheels) -> None:
     _prime(odom, wheels)
     # front_right loses every 7th frame: its next delta spans two periods.
