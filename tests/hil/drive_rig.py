@@ -258,6 +258,9 @@ REQUEST_TIMEOUT_S = 10.0
 TWIST_RESEND_S = 0.1
 #: A wheel slower than this is at rest, rad/s.
 REST_SPEED_RADPS = 0.02
+#: The odometry's estimated twist is at rest below these, m/s and rad/s.
+ODOM_REST_MPS = 0.002
+ODOM_REST_RADPS = 0.005
 #: Seconds to wait for the simulator's control socket to reply (it shares the robot's lock).
 CONTROL_TIMEOUT_S = 10.0
 #: The simulator must send at least this share of its boards' nominal frame rate.
@@ -521,9 +524,16 @@ class Rig:
         self.drive_client.set_twist(0.0, 0.0, 0.0)
         return self.wait_rest(time.monotonic())
 
-    def odometry_after(self, t: float, timeout_s: float = 30.0) -> dict[str, Any]:
-        """The first odometry event whose estimate is stamped at or after monotonic ``t``."""
+    def odometry_after(
+        self, t: float, timeout_s: float = 30.0, *, at_rest: bool = False
+    ) -> dict[str, Any]:
+        """The first odometry event whose estimate is stamped at or after monotonic ``t``; with
+        ``at_rest``, also whose estimated twist is at rest (:data:`ODOM_REST_MPS`,
+        :data:`ODOM_REST_RADPS`): the filter's twist lags the wheels (more so when its noise
+        model says the samples' timing is poor), and the pose it still integrates after the
+        wheels stop belongs to the drive being compared."""
         client = self.drive_client
+        last: dict[str, Any] = {}
 
         def check() -> dict[str, Any] | None:
             client.poll(0.0)
@@ -531,10 +541,22 @@ class Rig:
             if event is None:
                 return None
             data: dict[str, Any] = event["data"]
-            return data if data["stamp_s"] is not None and data["stamp_s"] >= t else None
+            last.update(data)
+            if data["stamp_s"] is None or data["stamp_s"] < t:
+                return None
+            twist = data["twist"]
+            resting = (
+                math.hypot(twist["vx"], twist["vy"]) < ODOM_REST_MPS
+                and abs(twist["wz"]) < ODOM_REST_RADPS
+            )
+            return data if resting or not at_rest else None
 
         result: dict[str, Any] = wait_for(
-            "an odometry event", check, timeout_s, alive=self.check_alive
+            "an odometry event" + (" with the estimate at rest" if at_rest else ""),
+            check,
+            timeout_s,
+            alive=self.check_alive,
+            detail=lambda: f"last odometry twist {last.get('twist')}",
         )
         return result
 

@@ -167,11 +167,15 @@ def truth_pose(record: TruthRecord) -> tuple[float, float, float]:
 
 
 def at_rest_snapshot(rig: Rig) -> tuple[TruthRecord, tuple[float, float, float]]:
-    """Command zero, wait for rest; return the ground truth and the odometry pose at rest."""
+    """Command zero, wait until the wheels and the odometry's estimate are at rest; return the
+    ground truth and the odometry pose then."""
     rest = rig.halt()
-    odom = rig.odometry_after(rest.t + 0.2)
+    odom = rig.odometry_after(rest.t + 0.2, at_rest=True)
     truth = rig.truth_after(float(odom["stamp_s"]))
-    rig.note(f"at rest: odometry counters {odom['counters']}")
+    rig.note(
+        f"at rest: the odometry's estimate {float(odom['stamp_s']) - rest.t:.2f} s after the "
+        f"wheels; odometry counters {odom['counters']}"
+    )
     return truth, odometry_pose(odom)
 
 
