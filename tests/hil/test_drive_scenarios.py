@@ -72,7 +72,7 @@ MOVING_RADPS = 0.5
 #: angle turned.  Generous: in the guest the simulator falls behind at times, so feedback
 #: leaves late and in bursts (the daemon times samples by the kernel's receive stamp, which
 #: cannot know that), and a turn then looks like a slipping wheel to the filter.  Measured in
-#: the guest: square 0.03-0.07 m / 0.08-0.20 rad, strafe 0.01-0.03 m (docs/hil.md); on a host
+#: the guest: square 0.015-0.075 m / 0.09-0.21 rad, strafe 0.02 m (docs/hil.md); on a host
 #: the same square is within a few millimetres and 0.04 rad; accuracy is measured there
 #: (docs/odometry.md).
 ODOM_POS_FLOOR_M = 0.1
