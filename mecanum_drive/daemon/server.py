@@ -22,13 +22,11 @@ so nothing a client does can block the control loop:
 from __future__ import annotations
 
 import contextlib
-import errno
 import grp
 import logging
 import os
 import selectors
 import socket
-import stat
 import struct
 import threading
 import time
@@ -61,6 +59,7 @@ from mecanum_drive.daemon.protocol import (
 )
 from mecanum_drive.errors import ConfigError, ConfigIssue, DriveError, SetpointError
 from mecanum_drive.throttle import ThrottledLogger
+from mecanum_drive.unix_socket import SocketFileState, socket_file_state
 
 log = logging.getLogger(__name__)
 
@@ -686,23 +685,15 @@ def _group_id(name: str | None) -> int | None:
 def _remove_stale_socket(path: str) -> None:
     """Remove a socket file left by a dead daemon; refuse a live one or a non-socket."""
     try:
-        st = os.lstat(path)
-    except FileNotFoundError:
-        return
-    if not stat.S_ISSOCK(st.st_mode):
+        state = socket_file_state(path)
+    except OSError as exc:
+        raise DriveError(f"cannot probe the existing socket {path!r}: {exc}") from exc
+    if state is SocketFileState.NOT_SOCKET:
         raise ConfigError(
             [ConfigIssue("daemon.socket_path", f"{path!r} exists and is not a socket")]
         )
-    probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
-    probe.settimeout(0.5)
-    try:
-        probe.connect(path)
-    except OSError as exc:
-        if exc.errno not in (errno.ECONNREFUSED, errno.ENOENT, errno.EPROTOTYPE):
-            raise DriveError(f"cannot probe the existing socket {path!r}: {exc}") from exc
-    else:
+    if state is SocketFileState.LIVE:
         raise DriveError(f"another daemon is listening on {path!r}")
-    finally:
-        probe.close()
-    log.info("removing stale socket %s", path)
-    os.unlink(path)
+    if state is SocketFileState.STALE:
+        log.info("removing stale socket %s", path)
+        os.unlink(path)

@@ -26,13 +26,11 @@ socket against a :class:`~mecanum_drive.sim.runner.SimRunner`; :func:`sim_reques
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import logging
 import os
 import selectors
 import socket
-import stat
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -40,6 +38,7 @@ from typing import Any, Literal
 
 from mecanum_drive.errors import MecanumDriveError
 from mecanum_drive.sim.scenario import ScenarioEvent, parse_fault_event
+from mecanum_drive.unix_socket import SocketFileState, socket_file_state
 
 log = logging.getLogger(__name__)
 
@@ -148,8 +147,6 @@ class SimControlServer:
         self._selector.register(self._sock, selectors.EVENT_READ, None)
         self._clients: set[socket.socket] = set()
         self._thread = threading.Thread(target=self._main, name="sim-control", daemon=True)
-        self.requests = 0
-        self.refused = 0
 
     def start(self) -> None:
         self._thread.start()
@@ -209,11 +206,9 @@ class SimControlServer:
 
     def handle(self, packet: bytes) -> dict[str, Any]:
         """One request to its reply (a bad one changes nothing)."""
-        self.requests += 1
         try:
             request = parse_control_request(packet)
         except ControlRequestError as exc:
-            self.refused += 1
             log.warning("sim control: refused request: %s", exc.message)
             return exc.reply()
         if request.op == "ping":
@@ -282,21 +277,18 @@ def _send(conn: socket.socket, reply: Mapping[str, Any]) -> None:
 
 def _bind(path: str) -> socket.socket:
     """A listening SEQPACKET socket at ``path`` (mode 0600), replacing a stale socket file."""
-    with contextlib.suppress(FileNotFoundError):
-        mode = os.lstat(path).st_mode
-        if not stat.S_ISSOCK(mode):
-            raise MecanumDriveError(f"--control {path!r}: exists and is not a socket")
-        probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        try:
-            probe.connect(path)
-        except OSError as exc:
-            if exc.errno not in (errno.ECONNREFUSED, errno.ENOENT):
-                raise
-            os.unlink(path)  # stale: nobody listens
-        else:
-            raise MecanumDriveError(f"--control {path!r}: another simulator listens there")
-        finally:
-            probe.close()
+    try:
+        state = socket_file_state(path)
+    except OSError as exc:
+        raise MecanumDriveError(
+            f"--control {path!r}: cannot probe the existing socket: {exc}"
+        ) from exc
+    if state is SocketFileState.NOT_SOCKET:
+        raise MecanumDriveError(f"--control {path!r}: exists and is not a socket")
+    if state is SocketFileState.LIVE:
+        raise MecanumDriveError(f"--control {path!r}: another simulator listens there")
+    if state is SocketFileState.STALE:
+        os.unlink(path)
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
     try:
         old_umask = os.umask(0o177)
