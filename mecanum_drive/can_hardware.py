@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -135,7 +136,9 @@ class CanDriveHardware:
         self._feedback: dict[Wheel, FeedbackSample] = {}
         self._status: dict[Wheel, StatusSample] = {}
         self._imu: ImuSample | None = None
-        self._checkers: dict[tuple[type, Wheel | None], AliveCounterChecker] = {}
+        self._checkers: defaultdict[tuple[type, Wheel | None], AliveCounterChecker] = defaultdict(
+            AliveCounterChecker
+        )
         self._rx = _RxCounters()
         self._tx = _TxCounters()
         self._decode_errors: dict[str, int] = {}
@@ -261,10 +264,7 @@ class CanDriveHardware:
 
     def _counter_ok(self, kind: type, wheel: Wheel | None, counter: int) -> bool:
         """Classify the alive counter; a repeated counter means a stuck sender: drop it."""
-        checker = self._checkers.get((kind, wheel))
-        if checker is None:  # (not setdefault: that would build a checker for every frame)
-            checker = self._checkers[(kind, wheel)] = AliveCounterChecker()
-        result = checker.check(counter)
+        result = self._checkers[(kind, wheel)].check(counter)
         if result.status is CounterStatus.REPEATED:
             self._rx.counter_repeats += 1
             return False

@@ -22,6 +22,7 @@ import math
 import queue
 import threading
 import time
+from collections import defaultdict
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -250,7 +251,9 @@ def replay_odometry(
     odom = Odometry.from_config(cfg)
     period = 1.0 / cfg.control.loop_hz
     wheel_of_node = {cfg.wheels[w].node_id: w for w in WHEEL_ORDER}
-    checkers: dict[tuple[str, Wheel | None], AliveCounterChecker] = {}
+    checkers: defaultdict[tuple[str, Wheel | None], AliveCounterChecker] = defaultdict(
+        AliveCounterChecker
+    )
     stats = ReplayStats()
     track: list[TrackPoint] = []
     pending: dict[Wheel, tuple[int, float, float] | None] = {}
@@ -258,10 +261,7 @@ def replay_odometry(
     state = _ReplayState()
 
     def counter_ok(kind: str, wheel: Wheel | None, counter: int) -> bool:
-        checker = checkers.get((kind, wheel))
-        if checker is None:  # (not setdefault: that would build a checker for every frame)
-            checker = checkers[(kind, wheel)] = AliveCounterChecker()
-        if checker.check(counter).status is CounterStatus.REPEATED:
+        if checkers[(kind, wheel)].check(counter).status is CounterStatus.REPEATED:
             stats.counter_repeats += 1
             return False
         return True

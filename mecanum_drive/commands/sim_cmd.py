@@ -29,6 +29,7 @@ from mecanum_drive.commands.common import (
     add_config_option,
     finite_float,
     load_with_overrides,
+    positive_float,
 )
 from mecanum_drive.config import MAX_SOCKET_PATH_BYTES
 from mecanum_drive.errors import ConfigError, ConfigIssue
@@ -37,13 +38,6 @@ log = logging.getLogger("mecanum_drive.sim")
 
 #: Seconds between two progress lines on stderr (at log level info).
 _PROGRESS_EVERY_S = 5.0
-
-
-def _positive_float(text: str) -> float:
-    value = finite_float(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
 
 
 def _tick_hz(text: str) -> float:
@@ -81,7 +75,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--truth-rate",
-        type=_positive_float,
+        type=positive_float,
         default=100.0,
         metavar="HZ",
         help="ground-truth lines per second (default: 100)",
@@ -106,7 +100,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--duration",
-        type=_positive_float,
+        type=positive_float,
         metavar="S",
         help="stop after S seconds (default: run until SIGINT/SIGTERM)",
     )
