@@ -102,6 +102,16 @@ def test_cycles_arm_and_drive_with_explicit_time(robot_config: RobotConfig) -> N
     assert health.boards[0].armed
 
 
+def _tick(loop: DriveLoop, hw: FakeHardware, t: float, twist: Twist | None = None) -> float:
+    """One 10 ms cycle after ``t`` on the fake hardware's clock (with ``twist`` set first)."""
+    t += 0.01
+    hw.now = t
+    if twist is not None:
+        loop.set_twist(twist)
+    loop.run_cycle(t)
+    return t
+
+
 def test_silent_board_faults_within_status_timeout_plus_two_cycles(
     robot_config: RobotConfig,
 ) -> None:
@@ -110,18 +120,12 @@ def test_silent_board_faults_within_status_timeout_plus_two_cycles(
     loop.request(Request.ARM)
     t = 0.0
     for _ in range(50):
-        t += 0.01
-        hw.now = t
-        loop.set_twist(Twist(0.3, 0.0, 0.0))
-        loop.run_cycle(t)
+        t = _tick(loop, hw, t, Twist(0.3, 0.0, 0.0))
     # The rear-right board goes silent (last heard at t).
     hw.silent.add(Wheel.REAR_RIGHT)
     silent_since = t
     while loop.state is DriveState.ACTIVE:
-        t += 0.01
-        hw.now = t
-        loop.set_twist(Twist(0.3, 0.0, 0.0))
-        loop.run_cycle(t)
+        t = _tick(loop, hw, t, Twist(0.3, 0.0, 0.0))
         assert t - silent_since < 0.5
     # Feedback stale (0.1 s) trips first; in any case within status timeout + 2 cycles.
     assert t - silent_since <= robot_config.health.status_timeout_s + 0.02
@@ -143,16 +147,12 @@ def test_hung_receiver_faults_after_health_receiver_timeout(
     loop.request(Request.ARM)
     t = 0.0
     for _ in range(50):
-        t += 0.01
-        hw.now = t
-        loop.run_cycle(t)
+        t = _tick(loop, hw, t)
     assert loop.state is DriveState.ACTIVE
     hw.heartbeat_stopped_at = t  # the boards' frames still look fresh: only the reader hangs
     stopped = t
     while loop.state is DriveState.ACTIVE:
-        t += 0.01
-        hw.now = t
-        loop.run_cycle(t)
+        t = _tick(loop, hw, t)
         assert t - stopped < 2.0
     assert receiver_timeout_s < t - stopped <= receiver_timeout_s + 0.015
     assert loop.health().reason == "receive path dead (no frames processed)"

@@ -228,9 +228,19 @@ def test_server_refuses_a_path_that_is_not_a_socket(runner: SimRunner, tmp_path:
 # -- the command line -------------------------------------------------------------------------
 
 
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    """``python -m mecanum_drive ARGS``, output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "mecanum_drive", *args],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+
+
 @pytest.mark.integration
 def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
-    base = [sys.executable, "-m", "mecanum_drive"]
     sim = subprocess.Popen(
         sim_command("--control", socket_path, "--duration", "30", "--tick-hz", "200"),
         stderr=subprocess.PIPE,
@@ -244,13 +254,7 @@ def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
             time.sleep(0.05)
 
         def inject(*args: str) -> subprocess.CompletedProcess[str]:
-            return subprocess.run(
-                [*base, "sim-inject", "--control", socket_path, *args],
-                capture_output=True,
-                text=True,
-                timeout=30,
-                check=False,
-            )
+            return run_cli("sim-inject", "--control", socket_path, *args)
 
         ok = inject("{fault: silence, wheel: rear_right, duration_s: 20}")
         assert ok.returncode == 0, ok.stderr
@@ -274,13 +278,7 @@ def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
     assert "tick 200 Hz" in stderr
     assert "sim control: injected rear_right: silence all frames for 20 s" in stderr
     assert not os.path.exists(socket_path)
-    nobody = subprocess.run(
-        [*base, "sim-inject", "--control", socket_path, "--truth"],
-        capture_output=True,
-        text=True,
-        timeout=30,
-        check=False,
-    )
+    nobody = run_cli("sim-inject", "--control", socket_path, "--truth")
     assert nobody.returncode == 1
     assert "no simulator answers" in nobody.stderr
 
@@ -288,23 +286,6 @@ def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
 @pytest.mark.parametrize("rate", ["5", "20000", "nan"])
 @pytest.mark.integration
 def test_sim_rejects_a_tick_rate_out_of_range(rate: str) -> None:
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mecanum_drive",
-            "sim",
-            "--interface",
-            "virtual",
-            "--tick-hz",
-            rate,
-            "--duration",
-            "0.1",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=30,
-        check=False,
-    )
+    result = run_cli("sim", "--interface", "virtual", "--tick-hz", rate, "--duration", "0.1")
     assert result.returncode == 2
     assert "--tick-hz" in result.stderr
