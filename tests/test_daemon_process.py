@@ -48,6 +48,15 @@ class Daemon:
     def log(self) -> str:
         return self.log_path.read_text(encoding="utf-8", errors="replace")
 
+    def arm(self, client: DriveClient, timeout_s: float = 5.0) -> None:
+        """Arm and wait for ACTIVE; a failure shows the daemon's health and log."""
+        client.arm()
+        try:
+            client.wait_state("ACTIVE", timeout_s=timeout_s)
+        except DriveClientError as exc:
+            health = json.dumps(client.health(), indent=1, default=str)
+            pytest.fail(f"{exc}\nhealth: {health}\ndaemon log:\n{self.log()}")
+
     def terminate(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -78,6 +87,9 @@ def _command(socket_path: Path, *extra: str) -> list[str]:
 def _start(
     tmp_path: Path, *extra: str, env: dict[str, str] | None = None, name: str = "d"
 ) -> Daemon:
+    """Start the daemon; without ``--config`` in ``extra``, on :func:`_config_file`'s config."""
+    if "--config" not in extra:
+        extra = ("--config", str(_config_file(tmp_path)), *extra)
     socket_path = tmp_path / f"{name}.sock"
     log_path = tmp_path / f"{name}.log"
     with log_path.open("wb") as log_file:
@@ -108,16 +120,7 @@ def _start(
 
 @pytest.fixture
 def daemon(tmp_path: Path) -> Iterator[Daemon]:
-    # Tolerant staleness limits and board watchdog: these tests are about the daemon's process,
-    # socket and API, not fault detection (tests/test_drive_integration.py), and on this shared
-    # machine the in-process simulated boards have fallen silent for 0.35 s while the loop kept
-    # time ("status stale (0.353 s > 0.35 s)" right after an arm).
-    config = _config_file(tmp_path)
-    data = yaml.safe_load(config.read_text())
-    data["health"].update(status_timeout_s=1.0, feedback_timeout_s=0.5)
-    data["firmware"].update(command_timeout_s=0.3)
-    config.write_text(yaml.safe_dump(data))
-    d = _start(tmp_path, "--config", str(config))
+    d = _start(tmp_path)
     try:
         yield d
     finally:
@@ -126,8 +129,17 @@ def daemon(tmp_path: Path) -> Iterator[Daemon]:
 
 
 def _config_file(tmp_path: Path, **daemon_keys: Any) -> Path:
+    """The default config with ``daemon_keys``, and tolerant staleness limits and board watchdog.
+
+    These tests are about the daemon's process, socket, signals and API, not fault detection
+    (tests/test_drive_integration.py has that).  On this shared machine the in-process simulated
+    boards have fallen silent for 0.35 s, in full test runs, right after an arm (``status stale
+    (0.353 s > 0.35 s)``, and ``(0.358 s > 0.35 s)`` in a SIGTERM test that used the defaults).
+    """
     data = yaml.safe_load(DEFAULT_CONFIG.read_text())
     data["daemon"].update(daemon_keys)
+    data["health"].update(status_timeout_s=1.0, feedback_timeout_s=0.5)
+    data["firmware"].update(command_timeout_s=0.3)
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -150,8 +162,7 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
         info = c.hello()
         assert info["simulate"] is True
         assert "truth" in info["topics"]
-        c.arm()
-        c.wait_state("ACTIVE", timeout_s=5.0)
+        daemon.arm(c)
         c.subscribe(20.0, ["odometry", "truth"])
         _drive_for(c, 0.3, 0.0, 0.0, 1.0)
         x1 = _odometry_x(c)
@@ -175,8 +186,7 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
 
         c.clear_faults()
         c.wait_state("DISABLED", timeout_s=2.0)
-        c.arm()
-        c.wait_state("ACTIVE", timeout_s=5.0)
+        daemon.arm(c)
         c.poll(0.2)
         x2 = _odometry_x(c)
         # Moving again after re-arming: 0.1 m takes about 0.6 s at 0.3 m/s; on a loaded machine
@@ -287,8 +297,7 @@ def _wait_counter(client: DriveClient, name: str, at_least: int, what: str) -> N
 
 def test_daemon_keeps_time_under_killed_flooding_and_malformed_clients(daemon: Daemon) -> None:
     with daemon.client() as c:
-        c.arm()
-        c.wait_state("ACTIVE", timeout_s=5.0)
+        daemon.arm(c)
         quiet_before = _quiet_window(c, QUIET_WINDOW_S)
         cycles0, missed0 = _loop_counters(c)
         t0 = time.monotonic()
@@ -375,8 +384,7 @@ def test_daemon_sigterm_sends_zero_then_disarm(tmp_path: Path) -> None:
     d = _start(tmp_path, "--record", str(record))
     try:
         with d.client() as c:
-            c.arm()
-            c.wait_state("ACTIVE", timeout_s=5.0)
+            d.arm(c)
             _drive_for(c, 0.4, 0.0, 0.0, 0.5)
             c.set_twist(0.4, 0.0, 0.0)  # still driving when the signal comes
             d.proc.send_signal(signal.SIGTERM)
