@@ -344,6 +344,26 @@ def test_robot_step_at_a_due_time_sends_what_is_due(cfg: RobotConfig) -> None:
     assert robot.step(due)
 
 
+def test_robot_frames_that_fell_due_while_catching_up_are_due_now(cfg: RobotConfig) -> None:
+    # receive() and advance() bring the boards up to a later time; the frames that fell due
+    # meanwhile wait for the next step() and must count as due.  (They did not: SimRunner, which
+    # steps only when next_event_s() has come, sent nothing while the host's frames kept
+    # arriving just after each board's event, and the boards looked dead to the host: "status
+    # stale (0.358 s > 0.35 s)".)
+    robot = SimulatedRobot(cfg)
+    robot.start(0.0)
+    robot.step(0.0)
+    due = robot.next_event_s()
+    robot.receive(due + 0.0002, *wheel_command(0, 0.0, 0))
+    assert robot.next_event_s() <= robot.now_s
+    frames = robot.step(robot.now_s)
+    assert [f.arbitration_id for f in frames if is_feedback(f.arbitration_id)]
+    assert robot.next_event_s() > robot.now_s  # nothing left once sent
+    robot.advance(robot.next_event_s() + 0.0002)
+    assert robot.next_event_s() <= robot.now_s
+    assert robot.step(robot.now_s)
+
+
 def test_robot_stepped_only_at_its_events_sends_the_same_frames(cfg: RobotConfig) -> None:
     # What SimRunner does when nothing is due: nothing.  The frames must not depend on it.
     commands = [(0.001, board_control(ARM, 0, None))] + [

@@ -5,6 +5,7 @@ Every wait is bounded; frames are hand-written (tests/test_sim_frames.py).
 
 from __future__ import annotations
 
+import itertools
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -317,3 +318,42 @@ def test_runner_that_cannot_keep_up_still_receives(
         wait_for(host, status_of(node, lambda s: s.state == ARMED), between=keep_sending)
         assert sim.stats.overruns > 0  # it really was behind
         assert sim.stats.frames_received > 0
+
+
+class _BusyBus(can.BusABC):
+    """A bus on which a host frame is always waiting: every receive returns one at once.
+    ``sent`` holds each sent frame with its send time (monotonic)."""
+
+    def __init__(self, frame: tuple[int, bytes]) -> None:
+        super().__init__(channel="busy")
+        self._frame = frame
+        self.sent: list[tuple[float, can.Message]] = []
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        time.sleep(0.0002)
+        msg = can.Message(arbitration_id=self._frame[0], data=self._frame[1], is_extended_id=False)
+        return msg, False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append((time.monotonic(), msg))
+
+
+def test_runner_sends_on_time_while_host_frames_keep_arriving(robot_config: RobotConfig) -> None:
+    # Each received frame catches the boards up to its arrival time, and with it the frames due
+    # by then.  Those must leave at once.  Before the fix the runner sent only when it woke for
+    # a board's event without a frame in between; on a busy bus the frames left in bursts, late
+    # by up to 0.36 s under load (in-process daemons went "status stale (0.358 s > 0.35 s)").
+    node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
+    period_s = robot_config.firmware.feedback_period_s
+    bus = _BusyBus(wheel_command(node, 0.0, 0))
+    try:
+        with SimRunner(SimulatedRobot(robot_config), bus):
+            time.sleep(0.5)
+    finally:
+        bus.shutdown()
+    feedback = [t for t, m in bus.sent if m.arbitration_id == 0x40 + node]
+    assert len(feedback) >= 0.8 * 0.5 / period_s
+    gaps = sorted(b - a for a, b in itertools.pairwise(feedback))
+    # Each frame leaves within a few ms of its slot: no burst of frames held back.
+    assert gaps[-1] < 2.0 * period_s, gaps[-5:]
+    assert gaps[len(gaps) // 10] > 0.5 * period_s, gaps[:5]

@@ -268,6 +268,16 @@ class SimulatedRobot:
             board.receive(now_s, arbitration_id, data)
 
     def next_event_s(self) -> float:
+        """The earliest time at which a board or the fault timeline has something to do, or a
+        frame is due for sending, s.  Frames that fell due while :meth:`receive` or
+        :meth:`advance` caught the boards up wait for the next :meth:`step`: they are due now
+        (``now_s``), so a caller that steps only when this time has come sends them at once."""
+        if self._outbox:
+            assert self._now_s is not None
+            return self._now_s
+        return self._next_timer_s()
+
+    def _next_timer_s(self) -> float:
         """The earliest time at which a board or the fault timeline has something to do, s."""
         soonest = min(board.next_event_s() for board in self._board_list)
         if self._imu is not None:
@@ -363,11 +373,11 @@ class SimulatedRobot:
             raise ValueError(f"time went back from {self._now_s} to {now_s}")
         while True:
             self._run_due_events()
-            if self.next_event_s() <= self._now_s:
+            if self._next_timer_s() <= self._now_s:
                 self._move_to(self._now_s)  # service what is due at this very instant
             if self._now_s >= now_s:
                 return
-            soonest = self.next_event_s()
+            soonest = self._next_timer_s()
             if soonest <= self._now_s:  # (never expected: a timer that does not move on)
                 soonest = self._now_s + self._truth_step_s
             if all(board.is_steady() for board in self._board_list):

@@ -242,7 +242,10 @@ class SimRunner:
                 wake = min(next_tick, robot.next_event_s())
             # Receive until the deadline; every frame reaches the robot at its arrival time.  Past
             # the deadline (a loop that cannot keep up) still take what is waiting, a bounded
-            # number of frames, so that commands are never starved by a late loop.
+            # number of frames, so that commands are never starved by a late loop.  A frame that
+            # brought the robot past a board's event (its feedback or status fell due meanwhile)
+            # ends the wait: those frames leave now, not at the next wake-up, which a busy bus
+            # could put off indefinitely.
             late_reads = 0
             while True:
                 timeout = wake - monotonic()
@@ -265,7 +268,10 @@ class SimRunner:
                 received += 1
                 with self._lock:
                     robot.receive(monotonic(), msg.arbitration_id, bytes(msg.data))
+                    due_now = robot.next_event_s() <= robot.now_s
                     wake = min(wake, robot.next_event_s())
+                if due_now:
+                    break
             with self._lock:  # (the clock is read under the lock: truth() advances the robot too)
                 now = monotonic()
                 late = now - wake
