@@ -24,6 +24,7 @@ from firmware_proto.codec import Codec, default_codec
 from firmware_proto.counter import AliveCounterChecker, CounterStatus
 from firmware_proto.errors import ProtocolError
 from firmware_proto.messages import ImuYawRate, Message, WheelFeedback, WheelStatus
+from mecanum_drive.bus_time import bus_stamp_on_monotonic
 from mecanum_drive.config import CanConfig, RobotConfig
 from mecanum_drive.errors import DriveError
 from mecanum_drive.hardware import (
@@ -70,11 +71,6 @@ CAN_ERR_RESTARTED = 0x100
 RECV_TIMEOUT_S = 0.02
 #: A gap this long between two of the reader's wake-ups logs a warning (throttled), s.
 READER_STALL_WARN_S = 0.1
-#: A bus timestamp is used for a frame when it falls this far before the reading, at most, s
-#: (older: a wrong clock, e.g. a device's own epoch; the reading's time is used instead) ...
-MAX_BUS_STAMP_AGE_S = 2.0
-#: ... or this far after it (the two clocks are read a few microseconds apart), s.
-MAX_BUS_STAMP_LEAD_S = 0.005
 
 
 def open_bus(
@@ -109,9 +105,9 @@ class CanDriveHardware:
         frame arrived; virtual: when it was sent), mapped onto ``clock``: the reader thread's
         scheduling delay (it shares the GIL with the control loop) then does not perturb the
         intervals between encoder samples the odometry divides by.  A timestamp that is
-        missing or not within ``MAX_BUS_STAMP_AGE_S`` before / ``MAX_BUS_STAMP_LEAD_S`` after
-        the reading (a device clock of its own epoch) is not used (the sample is timed when
-        read), and is counted in ``LinkStats.reader_stamped_frames``.  Staleness is always
+        missing or implausible (a device clock of its own epoch; see
+        :func:`mecanum_drive.bus_time.bus_stamp_on_monotonic`) is not used (the sample is timed
+        when read), and is counted in ``LinkStats.reader_stamped_frames``.  Staleness is always
         measured from the reading (``stamp_s``).
     """
 
@@ -199,10 +195,10 @@ class CanDriveHardware:
 
     def _bus_stamp(self, msg: can.Message, now: float) -> float | None:
         """The frame's receive time on ``clock`` from the bus's timestamp, where plausible."""
-        if self._wall_clock is not None and msg.timestamp > 0.0:
-            stamp = msg.timestamp - (self._wall_clock() - now)
-            if now - MAX_BUS_STAMP_AGE_S <= stamp <= now + MAX_BUS_STAMP_LEAD_S:
-                return min(stamp, now)
+        if self._wall_clock is not None:
+            stamp = bus_stamp_on_monotonic(msg.timestamp, now, self._wall_clock())
+            if stamp is not None:
+                return stamp
         self._rx.reader_stamped += 1
         return None
 

@@ -31,6 +31,7 @@ from test_sim_frames import (
     wheel_command,
 )
 
+from firmware_proto.messages import BoardState, FaultFlags
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.errors import DriveError
 from mecanum_drive.sim.board import Frame
@@ -161,6 +162,36 @@ def test_runner_arm_drive_and_command_timeout(
     wait_for(host, status_of(node, lambda s: s.state == FAULT and s.faults == COMMAND_TIMEOUT))
     with runner.locked() as robot:
         assert all(robot.board(w).faults & 0x08 for w in WHEEL_ORDER)
+
+
+def test_runner_late_thread_takes_commands_at_their_bus_time(
+    runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
+) -> None:
+    # The runner's thread is held off for longer than the boards' command timeout (0.1 s) while
+    # the host keeps commanding every 10 ms.  A board sees those commands when they were on the
+    # bus (virtual: stamped when sent), so its watchdog must not trip; timed when the late
+    # thread read them, every board saw a 0.15 s gap and latched COMMAND_TIMEOUT.
+    node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
+    wait_for(host, lambda m: is_status(m.arbitration_id))
+    send(host, board_control(ARM, 0, None))
+    drive = Driver(host, robot_config, 2.0)
+    wait_for(host, status_of(node, lambda s: s.state == ARMED), between=drive)
+    hold_s = 1.5 * robot_config.firmware.command_timeout_s
+    with runner.locked():  # the runner waits for this lock: its thread is stalled
+        end = time.monotonic() + hold_s
+        while time.monotonic() < end:
+            drive()
+            time.sleep(0.001)
+    end = time.monotonic() + 0.3
+    while time.monotonic() < end:
+        drive()
+        time.sleep(0.001)
+    with runner.locked() as robot:
+        faults = {w: robot.board(w).faults for w in WHEEL_ORDER}
+        armed = {w: robot.board(w).state is BoardState.ARMED for w in WHEEL_ORDER}
+    assert faults == dict.fromkeys(WHEEL_ORDER, FaultFlags(0))
+    assert all(armed.values()), armed
+    assert runner.stats.frames_timed_on_receipt == 0
 
 
 def test_runner_estop_latches_until_clear_faults(

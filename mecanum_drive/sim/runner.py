@@ -1,7 +1,9 @@
 """Runs a :class:`~mecanum_drive.sim.robot.SimulatedRobot` on a python-can bus in real time.
 
 The thin shell around the pure robot: one thread owns it, receives with ``bus.recv(timeout)``
-until the next deadline, steps the robot at ``time.monotonic()`` and sends what it produced.
+until the next deadline (each frame reaches the boards at its bus timestamp, see
+:mod:`mecanum_drive.bus_time`), steps the robot at ``time.monotonic()`` and sends what it
+produced.
 Deadlines are absolute: the thread ticks at ``tick_hz`` (1 kHz) on a fixed grid
 (``next += period``, overruns counted, never drifting), and wakes earlier when a board has a
 frame due sooner (so feedback leaves at its slot time and its configured jitter, not rounded to
@@ -25,6 +27,7 @@ from typing import Any
 
 import can
 
+from mecanum_drive.bus_time import bus_stamp_on_monotonic
 from mecanum_drive.errors import DriveError
 from mecanum_drive.sim.board import Frame
 from mecanum_drive.sim.robot import SimulatedRobot, TruthSample
@@ -50,6 +53,8 @@ class RunnerStats:
     :param frames_sent: frames handed to the bus.
     :param send_errors: frames the bus refused (dropped, as a board does with a full mailbox).
     :param receive_errors: errors raised by ``bus.recv``.
+    :param frames_timed_on_receipt: received frames without a plausible bus timestamp, given
+        to the boards at the time the thread read them (the others: at their time on the bus).
     :param superseded_frames: stale frames dropped because the loop fell more than
         ``max_backlog_s`` behind.
     """
@@ -61,6 +66,7 @@ class RunnerStats:
     frames_sent: int = 0
     send_errors: int = 0
     receive_errors: int = 0
+    frames_timed_on_receipt: int = 0
     superseded_frames: int = 0
 
 
@@ -211,6 +217,7 @@ class SimRunner:
                 frames_sent=self._stats.frames_sent,
                 send_errors=self._stats.send_errors,
                 receive_errors=self._stats.receive_errors,
+                frames_timed_on_receipt=self._stats.frames_timed_on_receipt,
                 superseded_frames=self.robot.superseded_frames,
             )
 
@@ -229,7 +236,8 @@ class SimRunner:
         period = self._period_s
         monotonic = time.monotonic
         robot = self.robot
-        ticks = overruns = received = sent = send_errors = receive_errors = 0
+        wall_clock = time.time
+        ticks = overruns = received = sent = send_errors = receive_errors = timed_on_receipt = 0
         max_late = 0.0
         with self._lock:
             t0 = monotonic()
@@ -247,6 +255,10 @@ class SimRunner:
             # ends the wait: those frames leave now, not at the next wake-up, which a busy bus
             # could put off indefinitely.
             late_reads = 0
+            # Up to when every frame on the bus has reached the robot (None: only up to the last
+            # one received): the robot is stepped no further, so that a thread held up after
+            # its receive wait never jumps the boards past commands still queued.
+            drained_s: float | None = None
             while True:
                 timeout = wake - monotonic()
                 if timeout <= 0.0:
@@ -262,12 +274,23 @@ class SimRunner:
                     time.sleep(min(timeout, period))
                     continue
                 if msg is None:
+                    drained_s = monotonic()
                     break
                 if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
                     continue
                 received += 1
                 with self._lock:
-                    robot.receive(monotonic(), msg.arbitration_id, bytes(msg.data))
+                    # At its time on the bus, as a board's receive interrupt would see it, not
+                    # when this thread got to it: a late thread must not make a board's command
+                    # watchdog see a gap the bus never had.
+                    now = monotonic()
+                    on_bus = bus_stamp_on_monotonic(msg.timestamp, now, wall_clock())
+                    if on_bus is None:
+                        timed_on_receipt += 1
+                        arrival = now
+                    else:
+                        arrival = max(on_bus, robot.now_s)
+                    robot.receive(arrival, msg.arbitration_id, bytes(msg.data))
                     due_now = robot.next_event_s() <= robot.now_s
                     wake = min(wake, robot.next_event_s())
                 if due_now:
@@ -276,11 +299,12 @@ class SimRunner:
                 now = monotonic()
                 late = now - wake
                 max_late = max(max_late, late)
+                step_to = robot.now_s if drained_s is None else max(drained_s, robot.now_s)
                 frames: list[Frame] = []
-                if robot.next_event_s() <= now:  # nothing due: the robot integrates lazily
+                if robot.next_event_s() <= step_to:  # nothing due: the robot integrates lazily
                     # A short stall: send what fell due (a few frames back to back, counters
                     # without gaps); a long one (process stopped): the newest frame of each id.
-                    frames = robot.step(now, coalesce=late > self._max_backlog_s)
+                    frames = robot.step(step_to, coalesce=late > self._max_backlog_s)
             if late > _STALL_WARN_S:
                 # A real board never stops for this long: say so, since the host will see
                 # its frames go stale (and cannot tell a stalled simulator from a dead board).
@@ -317,6 +341,7 @@ class SimRunner:
                     frames_sent=sent,
                     send_errors=send_errors,
                     receive_errors=receive_errors,
+                    frames_timed_on_receipt=timed_on_receipt,
                 )
 
     def _log_throttled(self, key: str, fmt: str, *args: object) -> None:
