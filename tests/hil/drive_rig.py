@@ -71,14 +71,12 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # A wheel whose feedback stalls must be integrated across the gap, not re-synchronised with
     # the motion in it lost (default 0.5 s; 10 s is the schema's maximum); and a burst of late
     # samples must not look like a reboot (default 60 rad/s; the simulated motors cannot exceed
-    # 25 rad/s anyway).  The samples' timing is what the guest makes of it: a lagging
-    # simulator's frames leave milliseconds late (default stamp noise 20 us, a kernel stamp on a
-    # real bus), and the filter must know that or it takes the four wheels' disagreeing
-    # intervals for slip.
+    # 25 rad/s anyway).  The stamp noise stays at its default (20 us): a 5 ms one, tried while
+    # the simulator still sent its frames in bursts, made the square 10x worse once it no
+    # longer did (docs/hil.md).
     "odometry": {
         "max_sample_interval_s": 10.0,
         "encoder_jump_limit_radps": 150.0,
-        "stamp_noise_s": 0.005,
     },
 }
 
