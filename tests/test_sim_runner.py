@@ -176,16 +176,16 @@ def test_runner_late_thread_takes_commands_at_their_bus_time(
     send(host, board_control(ARM, 0, None))
     drive = Driver(host, robot_config, 2.0)
     wait_for(host, status_of(node, lambda s: s.state == ARMED), between=drive)
-    hold_s = 1.5 * robot_config.firmware.command_timeout_s
-    with runner.locked():  # the runner waits for this lock: its thread is stalled
-        end = time.monotonic() + hold_s
+
+    def keep_driving(seconds: float) -> None:
+        end = time.monotonic() + seconds
         while time.monotonic() < end:
             drive()
             time.sleep(0.001)
-    end = time.monotonic() + 0.3
-    while time.monotonic() < end:
-        drive()
-        time.sleep(0.001)
+
+    with runner.locked():  # the runner waits for this lock: its thread is stalled
+        keep_driving(1.5 * robot_config.firmware.command_timeout_s)
+    keep_driving(0.3)
     with runner.locked() as robot:
         faults = {w: robot.board(w).faults for w in WHEEL_ORDER}
         armed = {w: robot.board(w).state is BoardState.ARMED for w in WHEEL_ORDER}
