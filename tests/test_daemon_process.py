@@ -132,9 +132,9 @@ def _config_file(tmp_path: Path, **daemon_keys: Any) -> Path:
     """The default config with ``daemon_keys``, and tolerant staleness limits and board watchdog.
 
     These tests are about the daemon's process, socket, signals and API, not fault detection
-    (tests/test_drive_integration.py has that).  On this shared machine the in-process simulated
-    boards have fallen silent for 0.35 s, in full test runs, right after an arm (``status stale
-    (0.353 s > 0.35 s)``, and ``(0.358 s > 0.35 s)`` in a SIGTERM test that used the defaults).
+    (tests/test_drive_integration.py has that), so a loaded machine's scheduling must not fault
+    them.  (The in-process simulator's silences of 0.2-0.36 s right after an arm, "status stale
+    (0.358 s > 0.35 s)", were a simulator bug, fixed: docs/sim.md.)
     """
     data = yaml.safe_load(DEFAULT_CONFIG.read_text())
     data["daemon"].update(daemon_keys)
