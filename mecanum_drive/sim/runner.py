@@ -291,9 +291,9 @@ class SimRunner:
                     else:
                         arrival = max(on_bus, robot.now_s)
                     robot.receive(arrival, msg.arbitration_id, bytes(msg.data))
-                    due_now = robot.next_event_s() <= robot.now_s
-                    wake = min(wake, robot.next_event_s())
-                if due_now:
+                    due_s = robot.next_event_s()
+                    wake = min(wake, due_s)
+                if due_s <= arrival:
                     break
             with self._lock:  # (the clock is read under the lock: truth() advances the robot too)
                 now = monotonic()
