@@ -4,6 +4,6 @@ from __future__ import annotations
 
 import sys
 
-from mecanum_drive.cli import main
+from mecanum_drive.cli.shell import main
 
 sys.exit(main())

@@ -25,8 +25,8 @@ from typing import Any, Literal
 import yaml
 
 from firmware_proto.busload import MAX_FRACTION, BusLoad, worst_case_bus_load
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import ConfigError, ConfigIssue
-from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
 #: Where the documented default configuration lives (a copy is shipped inside the package).
 _PACKAGED_DEFAULT = Path(__file__).with_name("data") / "robot.yaml"

@@ -1,7 +1,7 @@
 """The README's main job: the daemon on the embedded default, driven through its socket API.
 
 Starts ``mecanum-drive run --simulate`` as a subprocess (a socket in a temporary directory),
-drives a short scripted course through :class:`mecanum_drive.client.DriveClient` (forward,
+drives a short scripted course through :class:`mecanum_drive.api.client.DriveClient` (forward,
 strafe, rotate, diagonal, arc, stop: about 20 s), and prints the daemon's odometry against the
 simulator's ground truth (the ``truth`` topic, offered only with ``--simulate``) after every
 leg, then a final error table.  Writes a PNG plot of both tracks (``out/demo_track.png``, if
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from mecanum_drive.client import DriveClient, DriveClientError
+from mecanum_drive.api.client import DriveClient, DriveClientError
 from mecanum_drive.config import default_config_path
 
 #: Final position error allowed: this much plus a fraction of the path length (m, -).

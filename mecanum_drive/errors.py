@@ -8,8 +8,8 @@ Hierarchy::
     │   └── SingularLayoutError            wheel layout cannot produce every planar twist
     ├── SetpointError (ValueError)         a twist setpoint that must not reach the wheels
     ├── DriveError (RuntimeError)          a runtime fault of the bus or control loop
-    ├── DriveClientError                   the daemon refused a request (client.py; code, field)
-    └── RequestError (ValueError)          a malformed socket request (daemon/protocol.py)
+    ├── DriveClientError                   the daemon refused a request (api/client.py; code, field)
+    └── RequestError (ValueError)          a malformed socket request (api/protocol.py)
 
 Errors from foreign libraries are wrapped at the boundary with ``raise ... from exc``.
 """

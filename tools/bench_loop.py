@@ -4,7 +4,7 @@
 For each rate, in the same run and against the same simulated firmware on python-can's virtual
 bus (four WheelCommand frames out and four WheelFeedback frames in per cycle):
 
-* **ours**: :class:`mecanum_drive.control_loop.DriveLoop` (absolute deadlines, the full cycle:
+* **ours**: :class:`mecanum_drive.runtime.loop.DriveLoop` (absolute deadlines, the full cycle:
   board views, state machine, watchdog, limiter, inverse kinematics, desaturation, codec, send),
   armed and driving a changing twist; receiving on its own thread.
 * **naive**: a loop that sleeps one period and sends four zero-speed WheelCommand frames packed
@@ -36,11 +36,11 @@ from typing import Any
 import numpy as np
 
 from firmware_proto.crc import frame_crc
-from mecanum_drive.can_hardware import CanDriveHardware
+from mecanum_drive.bus.can_port import CanDriveHardware
+from mecanum_drive.command.drive_state import DriveState, Request
 from mecanum_drive.config import CanConfig, RobotConfig, load_config
-from mecanum_drive.control_loop import DriveLoop
-from mecanum_drive.drive_state import DriveState, Request
-from mecanum_drive.se2 import Twist
+from mecanum_drive.core.se2 import Twist
+from mecanum_drive.runtime.loop import DriveLoop
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
 

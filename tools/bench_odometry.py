@@ -48,12 +48,12 @@ import numpy as np
 from scipy.stats import chi2  # type: ignore[import-untyped]
 
 from mecanum_drive.config import RobotConfig, load_config
-from mecanum_drive.ekf import Backend
-from mecanum_drive.encoders import to_int32
-from mecanum_drive.kinematics import MecanumKinematics
-from mecanum_drive.odometry import Odometry, UpdateOutcome
-from mecanum_drive.se2 import Pose2D, Twist, integrate, wrap_angle
-from mecanum_drive.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.core.kinematics import MecanumKinematics
+from mecanum_drive.core.se2 import Pose2D, Twist, integrate, wrap_angle
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.odometry.ekf import Backend
+from mecanum_drive.odometry.encoders import to_int32
+from mecanum_drive.odometry.estimator import Odometry, UpdateOutcome
 
 SIM_DT_S = 1e-3
 DROP_PROBABILITY = 0.01

@@ -38,9 +38,9 @@ import can
 import numpy as np
 
 from mecanum_drive.config import RobotConfig, load_config
+from mecanum_drive.core.wheels import WHEEL_ORDER
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
-from mecanum_drive.wheels import WHEEL_ORDER
 
 REPO = Path(__file__).resolve().parent.parent
 FEEDBACK_PERIOD_S = 0.001

@@ -7,8 +7,8 @@ Start-up order (each step needs the one before; each is undone in reverse by ``s
 2. with ``simulate``, the simulated firmware on python-can's ``virtual`` bus (a channel name
    unique to this process), in this process;
 3. the traffic recorder (``--record``);
-4. the bus and :class:`~mecanum_drive.can_hardware.CanDriveHardware` (kernel id filters);
-5. the odometry (:class:`~mecanum_drive.daemon.odometry_feed.OdometryFeed`, a cycle observer)
+4. the bus and :class:`~mecanum_drive.bus.can_port.CanDriveHardware` (kernel id filters);
+5. the odometry (:class:`~mecanum_drive.odometry.feed.OdometryFeed`, a cycle observer)
    and the control loop, until it runs cycles;
 6. the socket server's thread; then ``READY=1`` to systemd.
 
@@ -38,19 +38,19 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from mecanum_drive import __version__
+from mecanum_drive.api.protocol import Command, Topic
+from mecanum_drive.command.drive_state import Request
 from mecanum_drive.config import RobotConfig
+from mecanum_drive.core.se2 import Pose2D, Twist, wrap_angle
 from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
-from mecanum_drive.daemon.odometry_feed import OdometryFeed, odometry_to_dict
-from mecanum_drive.daemon.protocol import Command, Topic
 from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
-from mecanum_drive.drive_state import Request
 from mecanum_drive.errors import DriveError
-from mecanum_drive.se2 import Pose2D, Twist, wrap_angle
+from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
 
 if TYPE_CHECKING:
-    from mecanum_drive.can_hardware import CanDriveHardware
-    from mecanum_drive.control_loop import DriveLoop
-    from mecanum_drive.recording import TrafficRecorder
+    from mecanum_drive.bus.can_port import CanDriveHardware
+    from mecanum_drive.bus.recording import TrafficRecorder
+    from mecanum_drive.runtime.loop import DriveLoop
     from mecanum_drive.sim.runner import SimRunner
 
 log = logging.getLogger(__name__)
@@ -270,9 +270,9 @@ class Daemon:
 
     def startup(self) -> None:
         """Bring everything up, in the order of the module docstring."""
-        from mecanum_drive.can_hardware import CanDriveHardware
-        from mecanum_drive.control_loop import DriveLoop
-        from mecanum_drive.odometry import Odometry
+        from mecanum_drive.bus.can_port import CanDriveHardware
+        from mecanum_drive.odometry.estimator import Odometry
+        from mecanum_drive.runtime.loop import DriveLoop
 
         cfg = self.cfg
         self._switch_interval = sys.getswitchinterval()
@@ -293,7 +293,7 @@ class Daemon:
             self.sim = self._start_simulator()
         # 3. The recorder.
         if self.settings.record is not None:
-            from mecanum_drive.recording import TrafficRecorder
+            from mecanum_drive.bus.recording import TrafficRecorder
 
             self.recorder = TrafficRecorder(self.settings.record, channel=cfg.can.channel)
             log.info("recording CAN traffic to %s", self.settings.record)

@@ -3,7 +3,7 @@
 One thread (``mecanum-api``) owns every socket, with :mod:`selectors` and non-blocking sockets,
 so nothing a client does can block the control loop:
 
-* **Validation at the edge**: each packet goes through :func:`~mecanum_drive.daemon.protocol.
+* **Validation at the edge**: each packet goes through :func:`~mecanum_drive.api.protocol.
   parse_request`; a refused one gets an error reply naming the field and never reaches the
   :class:`DriveBackend`.
 * **Rate limit per client**: a token bucket (``daemon.client_rate_hz``, ``daemon.client_burst``).
@@ -34,8 +34,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from mecanum_drive.config import MAX_SOCKET_PATH_BYTES, DaemonConfig
-from mecanum_drive.daemon.protocol import (
+from mecanum_drive.api.protocol import (
     API_VERSION,
     MAX_MESSAGE_BYTES,
     MAX_REQUEST_BYTES,
@@ -57,9 +56,10 @@ from mecanum_drive.daemon.protocol import (
     reply_error,
     reply_ok,
 )
+from mecanum_drive.config import MAX_SOCKET_PATH_BYTES, DaemonConfig
 from mecanum_drive.errors import ConfigError, ConfigIssue, DriveError, SetpointError
+from mecanum_drive.ipc.unix_socket import SocketFileState, socket_file_state
 from mecanum_drive.throttle import ThrottledLogger
-from mecanum_drive.unix_socket import SocketFileState, socket_file_state
 
 log = logging.getLogger(__name__)
 

@@ -23,6 +23,7 @@ from types import FrameType
 from typing import Any
 
 from mecanum_drive.config import RobotConfig
+from mecanum_drive.core.se2 import Twist
 from mecanum_drive.jog.command import JogCommand
 from mecanum_drive.jog.deadman import Deadman
 from mecanum_drive.jog.keymap import (
@@ -37,7 +38,6 @@ from mecanum_drive.jog.poller import StatusPoller
 from mecanum_drive.jog.screen import LinkView, Style, lookup, render
 from mecanum_drive.jog.sender import CommandSender
 from mecanum_drive.jog.session import DriveSession
-from mecanum_drive.se2 import Twist
 
 log = logging.getLogger(__name__)
 

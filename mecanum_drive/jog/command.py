@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mecanum_drive.core.se2 import Twist
 from mecanum_drive.jog.deadman import Deadman, DeadmanView
 from mecanum_drive.jog.keymap import (
     IGNORED_KEYS,
@@ -22,7 +23,6 @@ from mecanum_drive.jog.keymap import (
     scale_speeds,
     twist_of,
 )
-from mecanum_drive.se2 import Twist
 
 #: Commands that also drop the held motion.
 _STOPPING = frozenset(

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 
 from mecanum_drive.config import JogConfig, LimitsConfig
-from mecanum_drive.se2 import Twist
+from mecanum_drive.core.se2 import Twist
 
 #: Key names for the keys that are not printable characters.
 KEY_ESC = "ESC"

@@ -19,8 +19,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from mecanum_drive.core.se2 import Twist
 from mecanum_drive.jog.session import DriveSession, SessionError
-from mecanum_drive.se2 import Twist
 
 log = logging.getLogger(__name__)
 

@@ -18,16 +18,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from mecanum_drive.command.drive_state import Request
 from mecanum_drive.config import RobotConfig
-from mecanum_drive.drive_state import Request
+from mecanum_drive.core.se2 import Pose2D, Twist
 from mecanum_drive.errors import DriveError
-from mecanum_drive.se2 import Pose2D, Twist
 
 if TYPE_CHECKING:
-    from mecanum_drive.control_loop import DriveLoop
-    from mecanum_drive.controller import CycleResult
-    from mecanum_drive.hardware import RxSnapshot
-    from mecanum_drive.odometry import Odometry
+    from mecanum_drive.bus.port import RxSnapshot
+    from mecanum_drive.command.controller import CycleResult
+    from mecanum_drive.odometry.estimator import Odometry
+    from mecanum_drive.runtime.loop import DriveLoop
     from mecanum_drive.sim.runner import SimRunner
 
 
@@ -127,9 +127,9 @@ class DirectSession:
         import dataclasses
         import os
 
-        from mecanum_drive.can_hardware import CanDriveHardware, open_bus
-        from mecanum_drive.control_loop import DriveLoop
-        from mecanum_drive.odometry import Odometry
+        from mecanum_drive.bus.can_port import CanDriveHardware, open_bus
+        from mecanum_drive.odometry.estimator import Odometry
+        from mecanum_drive.runtime.loop import DriveLoop
 
         self._runner: SimRunner | None = None
         if simulate:
@@ -221,7 +221,7 @@ class DaemonSession:
     """
 
     def __init__(self, socket_path: Path, cfg: RobotConfig, *, timeout_s: float = 1.0) -> None:
-        from mecanum_drive.client import DriveClient, DriveClientError
+        from mecanum_drive.api.client import DriveClient, DriveClientError
 
         self._error_type = DriveClientError
         self._path = socket_path
@@ -316,7 +316,7 @@ def daemon_answers(socket_path: Path, *, timeout_s: float = 0.5) -> bool:
 
     A socket file that nobody serves (a daemon that crashed) does not count.
     """
-    from mecanum_drive.client import DriveClient, DriveClientError
+    from mecanum_drive.api.client import DriveClient, DriveClientError
 
     if not socket_path.exists():
         return False

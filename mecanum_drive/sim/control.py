@@ -37,8 +37,8 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from mecanum_drive.errors import MecanumDriveError
+from mecanum_drive.ipc.unix_socket import SocketFileState, socket_file_state
 from mecanum_drive.sim.scenario import ScenarioEvent, parse_fault_event
-from mecanum_drive.unix_socket import SocketFileState, socket_file_state
 
 log = logging.getLogger(__name__)
 

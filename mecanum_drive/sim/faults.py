@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from mecanum_drive.config import bounded
-from mecanum_drive.wheels import Wheel
+from mecanum_drive.core.wheels import Wheel
 
 #: Which of a board's cyclic frames a fault acts on.
 FrameSelection = Literal["feedback", "status", "all"]

@@ -9,7 +9,7 @@ default :data:`TRUTH_STEP_S`, and split at every event) each wheel's *ground* sp
 of its rolling speed times its ground fraction (1 without slip), in the "positive rolls forward"
 sign (``wheel = direction * board``); the least-squares forward kinematics of the configured
 geometry (nominal radius times ``radius_scale``) gives the body twist, and
-:func:`mecanum_drive.se2.integrate` moves the pose exactly on the arc of that twist.  When the
+:func:`mecanum_drive.core.se2.integrate` moves the pose exactly on the arc of that twist.  When the
 wheel speeds keep their ratios within an interval (the four motors respond alike) this is exact,
 whatever the step size.
 """
@@ -29,8 +29,9 @@ import numpy as np
 from firmware_proto.codec import Codec, default_codec
 from firmware_proto.messages import BoardState, FaultFlags, wrap_position_counts
 from mecanum_drive.config import RobotConfig
-from mecanum_drive.kinematics import MecanumKinematics
-from mecanum_drive.se2 import Pose2D, Twist, integrate
+from mecanum_drive.core.kinematics import MecanumKinematics
+from mecanum_drive.core.se2 import Pose2D, Twist, integrate
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.sim.board import Frame, WheelBoard
 from mecanum_drive.sim.faults import (
     AddLatency,
@@ -46,7 +47,6 @@ from mecanum_drive.sim.faults import (
 from mecanum_drive.sim.imu import ImuSensor
 from mecanum_drive.sim.motor import Motor, MotorParams
 from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
-from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
 log = logging.getLogger(__name__)
 

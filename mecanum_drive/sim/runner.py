@@ -2,7 +2,7 @@
 
 The thin shell around the pure robot: one thread owns it, receives with ``bus.recv(timeout)``
 until the next deadline (each frame reaches the boards at its bus timestamp, see
-:mod:`mecanum_drive.bus_time`), steps the robot at ``time.monotonic()`` and sends what it
+:mod:`mecanum_drive.bus.timestamps`), steps the robot at ``time.monotonic()`` and sends what it
 produced.
 Deadlines are absolute: the thread ticks at ``tick_hz`` (1 kHz) on a fixed grid
 (``next += period``, overruns counted, never drifting), and wakes earlier when a board has a
@@ -27,7 +27,7 @@ from typing import Any
 
 import can
 
-from mecanum_drive.bus_time import bus_stamp_on_monotonic
+from mecanum_drive.bus.timestamps import bus_stamp_on_monotonic
 from mecanum_drive.errors import DriveError
 from mecanum_drive.sim.board import Frame
 from mecanum_drive.sim.robot import SimulatedRobot, TruthSample

@@ -29,9 +29,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mecanum_drive.config import Bounds, load_yaml_text
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import ConfigError, ConfigIssue
 from mecanum_drive.sim.faults import FAULT_TYPES, Fault
-from mecanum_drive.wheels import WHEEL_ORDER, Wheel
 
 
 @dataclass(frozen=True, slots=True)

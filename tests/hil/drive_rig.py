@@ -9,7 +9,7 @@ guest (docs/hil.md): generous timeouts everywhere, state checked by polling, nev
   on one board, which the first scenario must see and clear); faults during the run go through
   the simulator's control socket (``--control``, :meth:`Rig.inject`).
 - :class:`TruthLog`: reads the simulator's ``--truth-log`` JSON lines as they are written.
-- :class:`Rig`: the running children and a :class:`~mecanum_drive.client.DriveClient`, with the
+- :class:`Rig`: the running children and a :class:`~mecanum_drive.api.client.DriveClient`, with the
   steps the scenarios share (activate, drive, wait for rest, odometry snapshot, inject a fault).
 """
 
@@ -31,7 +31,7 @@ import pytest
 import yaml
 from hil_process import LoggedProcess
 
-from mecanum_drive.client import DriveClient, DriveClientError
+from mecanum_drive.api.client import DriveClient, DriveClientError
 from mecanum_drive.config import load_config
 from mecanum_drive.sim.control import sim_request
 

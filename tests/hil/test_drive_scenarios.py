@@ -1,7 +1,7 @@
 """The whole bridge on a real vcan bus: simulated boards, daemon and client, three processes.
 
 ``mecanum-drive sim`` (the four boards, with ``--truth-log`` and a ``--scenario``),
-``mecanum-drive run`` (the daemon) and this test (a :class:`~mecanum_drive.client.DriveClient`
+``mecanum-drive run`` (the daemon) and this test (a :class:`~mecanum_drive.api.client.DriveClient`
 on the daemon's socket, plus raw socketcan frames of its own) each run in their own process and
 talk only over vcan and the socket; ``mecanum-drive monitor --once`` is a fourth process.
 
@@ -51,7 +51,7 @@ from drive_rig import (
 from hil_process import LoggedProcess
 
 from firmware_proto.crc import frame_crc
-from mecanum_drive.client import DriveClientError
+from mecanum_drive.api.client import DriveClientError
 
 pytestmark = pytest.mark.vcan
 

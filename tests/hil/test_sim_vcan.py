@@ -19,7 +19,7 @@ import can
 import pytest
 import yaml
 
-from tests.test_sim_frames import (
+from tests.sim.test_sim_frames import (
     ARM,
     COMMAND_TIMEOUT,
     FAULT,

@@ -1,0 +1,1 @@
+"""The command path, pure: setpoint checks, limiter, drive state machine, one control cycle."""

@@ -1,1 +1,0 @@
-"""Subcommands of the ``mecanum-drive`` command line (one module each)."""

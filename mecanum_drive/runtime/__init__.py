@@ -1,0 +1,1 @@
+"""The thin shell that runs the drive: the fixed-rate loop, its health, real-time settings."""

@@ -1,0 +1,150 @@
+"""The drive's health as one immutable snapshot, and the loop-timing statistics behind it."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_proto.messages import FaultFlags
+from mecanum_drive.bus.port import LinkStats
+from mecanum_drive.command.drive_state import BoardView, DriveState
+from mecanum_drive.core.se2 import Twist
+from mecanum_drive.core.wheels import WheelSpeeds
+
+
+class TimingWindow:
+    """The last ``size`` samples of a quantity (seconds), for percentiles without allocation."""
+
+    __slots__ = ("_buf", "_count", "_max", "_next")
+
+    def __init__(self, size: int = 10_000) -> None:
+        self._buf = np.zeros(size, dtype=np.float64)
+        self._next = 0
+        self._count = 0
+        self._max = 0.0
+
+    def add(self, value_s: float) -> None:
+        """Record one sample."""
+        self._buf[self._next] = value_s
+        self._next = (self._next + 1) % self._buf.size
+        self._count = min(self._count + 1, self._buf.size)
+        self._max = max(self._max, value_s)
+
+    def percentiles_s(self, *qs: float) -> tuple[float, ...]:
+        """Percentiles (0-100) over the window; NaN when empty."""
+        if self._count == 0:
+            return tuple(math.nan for _ in qs)
+        data = self._buf[: self._count]
+        return tuple(float(v) for v in np.percentile(data, qs))
+
+    @property
+    def max_s(self) -> float:
+        """The largest sample since start (not only in the window)."""
+        return self._max
+
+    @property
+    def count(self) -> int:
+        """Samples currently in the window."""
+        return self._count
+
+
+@dataclass(frozen=True, slots=True)
+class BoardHealth:
+    """One board as the host sees it."""
+
+    wheel: str
+    node_id: int
+    status_age_s: float | None
+    feedback_age_s: float | None
+    state: str | None
+    faults: tuple[str, ...]
+    armed: bool
+    rejected_frames: int | None
+    measured_speed_radps: float | None
+
+    @classmethod
+    def from_view(
+        cls,
+        view: BoardView,
+        node_id: int,
+        rejected_frames: int | None,
+        measured_speed_radps: float | None,
+    ) -> BoardHealth:
+        """From the state machine's view of the board."""
+        return cls(
+            wheel=view.wheel.value,
+            node_id=node_id,
+            status_age_s=view.status_age_s,
+            feedback_age_s=view.feedback_age_s,
+            state=None if view.state is None else view.state.name,
+            faults=tuple(f.name for f in FaultFlags if f in view.faults and f.name),
+            armed=view.armed,
+            rejected_frames=rejected_frames,
+            measured_speed_radps=measured_speed_radps,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStats:
+    """Loop timing: cycles run, cycles missed (more than one period late), lateness and CPU."""
+
+    loop_hz: float
+    cycles: int
+    missed_cycles: int
+    cycle_errors: int
+    lateness_p50_s: float
+    lateness_p99_s: float
+    lateness_p999_s: float
+    lateness_max_s: float
+    cpu_p50_s: float
+    cpu_p99_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class SetpointStats:
+    """What happened to setpoints: rejected (never reached the wheels), clamped, timed out."""
+
+    rejected: int
+    clamped: int
+    timeouts: int
+    last_rejection: str | None
+    age_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class HealthSnapshot:
+    """Everything an operator needs to know about the drive, at one instant (monotonic time)."""
+
+    stamp_s: float
+    state: DriveState
+    reason: str
+    boards: tuple[BoardHealth, ...]
+    target: Twist
+    commanded: Twist
+    wheel_speeds: WheelSpeeds
+    link: LinkStats
+    setpoints: SetpointStats
+    loop: LoopStats
+    receiver_alive: bool
+    realtime: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON (NaN becomes None)."""
+        cleaned: dict[str, Any] = _clean(dataclasses.asdict(self))
+        return cleaned
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, DriveState):
+        return value.value
+    return value
