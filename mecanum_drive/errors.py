@@ -3,6 +3,7 @@
 Hierarchy::
 
     MecanumDriveError
+    ├── UsageError (ValueError)            a bad command-line argument found after parsing (exit 2)
     ├── ConfigError (ValueError)           invalid configuration; lists every problem found
     ├── KinematicsError (ValueError)
     │   └── SingularLayoutError            wheel layout cannot produce every planar twist
@@ -22,6 +23,11 @@ from dataclasses import dataclass
 
 class MecanumDriveError(Exception):
     """Base class of every error raised by mecanum_drive."""
+
+
+class UsageError(MecanumDriveError, ValueError):
+    """A command-line argument that parsed but cannot be used: a missing or unreadable input
+    file, an output path that cannot be written.  The message names the option or argument."""
 
 
 @dataclass(frozen=True, slots=True)

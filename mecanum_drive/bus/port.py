@@ -81,11 +81,6 @@ class LinkStats:
     bus_off: bool = False
     last_error: str | None = None
 
-    @property
-    def decode_errors_total(self) -> int:
-        """All refused frames together."""
-        return sum(self.decode_errors.values())
-
 
 @dataclass(frozen=True, slots=True)
 class RxSnapshot:

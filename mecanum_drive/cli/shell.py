@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from mecanum_drive import __version__
-from mecanum_drive.errors import ConfigError, MecanumDriveError
+from mecanum_drive.errors import ConfigError, MecanumDriveError, UsageError
 
 #: Exit statuses (sysexits' EX_CONFIG for configuration errors, as systemd units expect).
 EXIT_OK = 0
@@ -82,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         status: int = args.handler(args)
+    except UsageError as exc:
+        print(f"mecanum-drive: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except ConfigError as exc:
         print(f"mecanum-drive: configuration error: {exc}", file=sys.stderr)
         return EXIT_CONFIG

@@ -91,14 +91,6 @@ class StateOutput:
     entered: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class RequestResult:
-    """Whether a request was accepted, and why not."""
-
-    accepted: bool
-    reason: str
-
-
 class DriveStateMachine:
     """See the module docstring."""
 

@@ -1,8 +1,8 @@
 """Structured log lines for the daemon's stderr: logfmt (default) or JSON lines.
 
 logfmt (``key=value``, values quoted when needed) reads well in a terminal and in
-``journalctl``, and tools (``lnav``, Loki, ``hl``) parse it.  Under systemd the journal adds its
-own timestamp, so the line carries the monotonic and the wall time only when asked to.
+``journalctl``, and tools (``lnav``, Loki, ``hl``) parse it.  Every line carries its UTC wall
+time (``ts``, millisecond resolution), so a log copied off the robot keeps its times.
 """
 
 from __future__ import annotations

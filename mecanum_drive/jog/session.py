@@ -224,7 +224,6 @@ class DaemonSession:
         from mecanum_drive.api.client import DriveClient, DriveClientError
 
         self._error_type = DriveClientError
-        self._path = socket_path
         self._cmd: DriveClient | None = None
         self._status: DriveClient | None = None
         try:

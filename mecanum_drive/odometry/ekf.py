@@ -189,7 +189,6 @@ class PlanarEkf:
 
     __slots__ = (
         "_a",
-        "_a_twist",
         "_b",
         "_b_a",
         "_b_gain",
@@ -249,7 +248,6 @@ class PlanarEkf:
         self._bm = np.zeros((STATE_DIM, STATE_DIM + 3))
         self._eye_twist = np.eye(STATE_DIM)[:, IVX:].copy()
         self._a = np.eye(STATE_DIM)
-        self._a_twist = self._a[:, IVX:]
         self._dx = np.zeros(STATE_DIM)
         self._tmp = np.zeros((STATE_DIM, STATE_DIM))
         self._h = np.zeros((3, STATE_DIM))

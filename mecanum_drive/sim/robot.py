@@ -5,7 +5,7 @@ Pure and deterministic: time is the explicit ``now_s`` of :meth:`SimulatedRobot.
 The same seed and the same calls give the same frames, bit for bit.
 
 Ground truth (docs/sim.md, "Ground truth"): over each interval (at most ``sim.truth_step_s``,
-default :data:`TRUTH_STEP_S`, and split at every event) each wheel's *ground* speed is the mean
+default 1 ms, and split at every event) each wheel's *ground* speed is the mean
 of its rolling speed times its ground fraction (1 without slip), in the "positive rolls forward"
 sign (``wheel = direction * board``); the least-squares forward kinematics of the configured
 geometry (nominal radius times ``radius_scale``) gives the body twist, and
@@ -50,9 +50,6 @@ from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
 
 log = logging.getLogger(__name__)
 
-#: Longest interval over which the ground truth takes the wheel speeds as constant, s (the
-#: default of ``sim.truth_step_s``).
-TRUTH_STEP_S = 0.001
 #: Firmware release the simulated boards report (the major is the DBC's ProtocolVersion).
 SIM_FIRMWARE_MINOR = 0
 

@@ -34,6 +34,7 @@ from hil_process import LoggedProcess
 from mecanum_drive.api.client import DriveClient, DriveClientError
 from mecanum_drive.config import load_config
 from mecanum_drive.sim.control import sim_request
+from tests.helpers import wait_for
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = REPO_ROOT / "config" / "robot.yaml"
@@ -210,29 +211,6 @@ class TruthLog:
         return self.records[bisect.bisect_left(self._stamps, t) :]
 
 
-def wait_for(
-    what: str,
-    check: Callable[[], Any],
-    timeout_s: float,
-    *,
-    alive: Callable[[], None] | None = None,
-    poll_s: float = 0.1,
-    detail: Callable[[], str] | None = None,
-) -> Any:
-    """Call ``check`` until it returns something truthy (returned); fail after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if alive is not None:
-            alive()
-        value = check()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            extra = f"; {detail()}" if detail is not None else ""
-            pytest.fail(f"timed out after {timeout_s:g} s waiting for {what}{extra}")
-        time.sleep(poll_s)
-
-
 def relative_pose(
     start: tuple[float, float, float], end: tuple[float, float, float]
 ) -> tuple[float, float, float]:
@@ -309,18 +287,18 @@ class Rig:
         """
         self.budget_end_s = time.monotonic() + MODULE_BUDGET_S
         first = wait_for(
-            "the simulator's first ground-truth line",
             self.truth.latest,
             STARTUP_TIMEOUT_S,
+            what="the simulator's first ground-truth line",
             alive=self.check_alive,
             poll_s=0.5,
         )
         self.origin_s = first.t - first.elapsed_s
         self.note("simulator running (t+ counts from its start)")
         self.client = wait_for(
-            f"the daemon's socket {self.socket_path}",
             self._connect,
             STARTUP_TIMEOUT_S,
+            what=f"the daemon's socket {self.socket_path}",
             alive=self.check_alive,
             poll_s=0.5,
         )
@@ -416,10 +394,10 @@ class Rig:
             return rate is None or rate[0] >= MIN_SIM_RATE * rate[1]
 
         wait_for(
-            f"the simulator to send at least {MIN_SIM_RATE:.0%} of its nominal frame rate (the "
-            "guest is too slow for real time: is the host busy, another VM running?)",
             check,
             timeout_s,
+            what=f"the simulator to send at least {MIN_SIM_RATE:.0%} of its nominal frame rate "
+            "(the guest is too slow for real time: is the host busy, another VM running?)",
             alive=self.check_alive,
             poll_s=1.0,
             detail=lambda: (
@@ -446,11 +424,12 @@ class Rig:
             return dict(last) if last.get("state") in states else None
 
         result: dict[str, Any] = wait_for(
-            f"drive state {' or '.join(states)}",
             check,
             timeout_s,
+            what=f"drive state {' or '.join(states)}",
             alive=self.check_alive,
             detail=lambda: f"last state {last.get('state')}: {last.get('reason')}",
+            poll_s=0.1,
         )
         return result
 
@@ -508,9 +487,9 @@ class Rig:
             return None
 
         record: TruthRecord = wait_for(
-            "every wheel at rest in the ground truth",
             check,
             timeout_s,
+            what="every wheel at rest in the ground truth",
             alive=self.check_alive,
             poll_s=0.25,
             detail=self.truth_detail,
@@ -550,11 +529,12 @@ class Rig:
             return data if resting or not at_rest else None
 
         result: dict[str, Any] = wait_for(
-            "an odometry event" + (" with the estimate at rest" if at_rest else ""),
             check,
             timeout_s,
+            what="an odometry event" + (" with the estimate at rest" if at_rest else ""),
             alive=self.check_alive,
             detail=lambda: f"last odometry twist {last.get('twist')}",
+            poll_s=0.1,
         )
         return result
 
@@ -566,7 +546,7 @@ class Rig:
             return records[0] if records else None
 
         record: TruthRecord = wait_for(
-            "a ground-truth line", check, timeout_s, alive=self.check_alive
+            check, timeout_s, what="a ground-truth line", alive=self.check_alive, poll_s=0.1
         )
         return record
 

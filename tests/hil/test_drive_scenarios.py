@@ -44,7 +44,6 @@ from drive_rig import (
     TruthLog,
     TruthRecord,
     relative_pose,
-    wait_for,
     wrap,
     write_guest_config,
 )
@@ -52,6 +51,7 @@ from hil_process import LoggedProcess
 
 from firmware_proto.crc import frame_crc
 from mecanum_drive.api.client import DriveClientError
+from tests.helpers import wait_for
 
 pytestmark = pytest.mark.vcan
 
@@ -217,12 +217,13 @@ def test_scenario_file_fault_blocks_arming_until_cleared(rig: Rig) -> None:
     clear_faults the drive arms.  Runs first (the latch is a one-off)."""
     client = rig.drive_client
     wait_for(
-        "the scenario's fault in the simulator's fault log",
         lambda: any(
             f["event"] == "start" and f["wheel"] == STARTUP_FAULT.wheel for f in rig.sim_faults()
         ),
         60.0,
+        what="the scenario's fault in the simulator's fault log",
         alive=rig.check_alive,
+        poll_s=0.1,
     )
     assert rig.health()["state"] == "DISABLED"
     t_arm = time.monotonic()
@@ -235,11 +236,12 @@ def test_scenario_file_fault_blocks_arming_until_cleared(rig: Rig) -> None:
         return "arm" in reason and "front_left: fault OVER_TEMPERATURE" in reason
 
     wait_for(
-        "the arm held back by front_left's fault",
         held_back,
         30.0,
+        what="the arm held back by front_left's fault",
         alive=rig.check_alive,
         detail=lambda: f"last health: {last.get('state')}: {last.get('reason')}",
+        poll_s=0.1,
     )
     rig.note(f"arm held back: {last['state']}: {last['reason']}")
     assert last["state"] == "DISABLED", last["reason"]
@@ -317,7 +319,6 @@ def test_estop_latches_until_cleared(rig: Rig) -> None:
     rig.wait_state("ESTOP", timeout_s=20.0)
     rest = rig.wait_rest(t_estop)
     latched = wait_for(
-        "every board in FAULT with ESTOP",
         lambda: next(
             (
                 r
@@ -327,7 +328,9 @@ def test_estop_latches_until_cleared(rig: Rig) -> None:
             None,
         ),
         30.0,
+        what="every board in FAULT with ESTOP",
         alive=rig.check_alive,
+        poll_s=0.1,
     )
     rig.note(f"e-stop: at rest after {rest.t - t_estop:.2f} s; {latched.describe()}")
     # Latched: an arm is refused and a twist moves nothing.
@@ -343,13 +346,14 @@ def test_estop_latches_until_cleared(rig: Rig) -> None:
     client.clear_faults()
     rig.wait_state("DISABLED", timeout_s=20.0)
     wait_for(
-        "every board IDLE without faults",
         lambda: any(
             all(w.state == "IDLE" and not w.faults for w in r.wheels.values())
             for r in rig.truth.since(t_clear)
         ),
         30.0,
+        what="every board IDLE without faults",
         alive=rig.check_alive,
+        poll_s=0.1,
     )
     rig.activate()
     rig.drive(0.2, 0.0, 0.0, 1.5)
@@ -417,11 +421,12 @@ def test_corrupted_frames_are_counted_and_ignored(
 
     rig.drive(0.15, 0.0, 0.0, 0.5)
     wait_for(
-        "the corrupted frames to be counted",
         counted,
         30.0,
+        what="the corrupted frames to be counted",
         alive=rig.check_alive,
         detail=lambda: f"health link {last.get('link')}",
+        poll_s=0.1,
     )
     health = dict(last)
     rig.halt()
@@ -467,13 +472,14 @@ def test_silent_board_faults_the_drive_and_stops_every_wheel(rig: Rig) -> None:
     rig.note(f"every wheel at rest {rest.t - t_fault:.2f} s after the fault: {rest.describe()}")
     # After the silence the board is back, and the drive is still in FAULT until cleared.
     wait_for(
-        "the end of the silence in the simulator's fault log",
         lambda: any(
             f["event"] == "end" and f["wheel"] == SILENT_WHEEL and f["t_s"] >= injected["at_s"]
             for f in rig.sim_faults()
         ),
         SILENCE_S + 60.0,
+        what="the end of the silence in the simulator's fault log",
         alive=rig.check_alive,
+        poll_s=0.1,
     )
     silent: dict[str, Any] = {}
 
@@ -483,11 +489,12 @@ def test_silent_board_faults_the_drive_and_stops_every_wheel(rig: Rig) -> None:
         return silent["status_age_s"] is not None and silent["status_age_s"] < 2.0
 
     wait_for(
-        f"fresh status from {SILENT_WHEEL}",
         board_back,
         30.0,
+        what=f"fresh status from {SILENT_WHEEL}",
         alive=rig.check_alive,
         detail=lambda: str(silent),
+        poll_s=0.1,
     )
     assert health["state"] == "FAULT", health["reason"]
     rig.activate()
@@ -541,7 +548,6 @@ def test_daemon_sigkill_board_watchdogs_stop_the_wheels(rig: Rig) -> None:
             pytest.fail(f"the simulator exited: {rig.sim.stderr_text()[-2000:]}")
 
     stopped = wait_for(
-        "every board at rest in FAULT with COMMAND_TIMEOUT",
         lambda: next(
             (
                 r
@@ -554,8 +560,10 @@ def test_daemon_sigkill_board_watchdogs_stop_the_wheels(rig: Rig) -> None:
             None,
         ),
         30.0,
+        what="every board at rest in FAULT with COMMAND_TIMEOUT",
         alive=sim_alive,
         detail=rig.truth_detail,
+        poll_s=0.1,
     )
     rig.note(
         f"after SIGKILL: every board at rest in FAULT/COMMAND_TIMEOUT "

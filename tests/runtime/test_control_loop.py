@@ -31,6 +31,7 @@ from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.se2 import Twist
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.runtime.loop import DriveLoop
+from tests.helpers import wait_for
 
 _channels = itertools.count()
 
@@ -205,6 +206,8 @@ def test_stop_sends_zero_then_disarm_then_closes(robot_config: RobotConfig) -> N
     assert hw.closed
 
 
+@pytest.mark.integration
+@pytest.mark.timing
 def test_loop_thread_keeps_its_rate(robot_config: RobotConfig) -> None:
     hw = FakeHardware(robot_config)
     hw_clock = time.monotonic
@@ -244,20 +247,12 @@ def board_bus(channel: str) -> Iterator[can.BusABC]:
     bus.shutdown()
 
 
-def wait_for(predicate: object, timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():  # type: ignore[operator]
-            return True
-        time.sleep(0.005)
-    return False
-
-
 def send(bus: can.BusABC, message: Message) -> None:
     arbitration_id, data = default_codec().encode(message)
     bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
 
 
+@pytest.mark.integration  # the port's reader thread
 def test_can_port_receives_decodes_and_counts(
     robot_config: RobotConfig, channel: str, board_bus: can.BusABC
 ) -> None:
@@ -309,6 +304,7 @@ def test_can_port_receives_decodes_and_counts(
         hw.close()
 
 
+@pytest.mark.integration  # the port's reader thread
 def test_can_port_survives_a_failing_bus(robot_config: RobotConfig) -> None:
     class BrokenBus(can.BusABC):
         def __init__(self) -> None:
@@ -334,6 +330,7 @@ def test_can_port_survives_a_failing_bus(robot_config: RobotConfig) -> None:
         hw.close()
 
 
+@pytest.mark.integration  # the port's reader thread
 def test_can_port_stamps_samples_with_the_bus_timestamp_when_plausible(
     robot_config: RobotConfig,
 ) -> None:

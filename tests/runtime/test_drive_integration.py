@@ -9,7 +9,7 @@ import itertools
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import can
@@ -27,6 +27,7 @@ from mecanum_drive.runtime.loop import DriveLoop
 from mecanum_drive.sim.faults import SilenceFrames
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
+from tests.helpers import wait_for
 
 pytestmark = pytest.mark.integration
 _channels = itertools.count()
@@ -48,15 +49,6 @@ class Rig:
         assert wait_for(lambda: self.loop.state is DriveState.ACTIVE, 2.0), (
             self.loop.health().reason
         )
-
-
-def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 class Feeder:

@@ -40,6 +40,7 @@ from mecanum_drive.sim.faults import SilenceFrames
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
 from mecanum_drive.sim.scenario import parse_scenario
+from tests.helpers import wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -72,7 +73,7 @@ def send(bus: can.BusABC, frame: tuple[int, bytes]) -> None:
     bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
 
 
-def wait_for(
+def wait_for_frame(
     bus: can.BusABC,
     predicate: Callable[[can.Message], bool],
     timeout_s: float = WAIT_S,
@@ -80,14 +81,14 @@ def wait_for(
     between: Callable[[], None] | None = None,
 ) -> can.Message:
     """The first frame satisfying ``predicate`` within ``timeout_s`` (fails the test if none)."""
-    deadline = time.monotonic() + timeout_s
-    while (remaining := deadline - time.monotonic()) > 0.0:
-        msg = bus.recv(min(remaining, 0.01))
-        if between is not None:
-            between()
-        if msg is not None and predicate(msg):
-            return msg
-    pytest.fail(f"no matching frame within {timeout_s} s")
+
+    def matching() -> can.Message | None:
+        msg = bus.recv(0.01)
+        return msg if msg is not None and predicate(msg) else None
+
+    found = wait_for(matching, timeout_s, what="a matching frame", poll_s=0.0, alive=between)
+    assert found is not None
+    return found
 
 
 def status_of(node: int, check: Callable[[Status], bool]) -> Callable[[can.Message], bool]:
@@ -123,7 +124,7 @@ class Driver:
 def test_runner_feedback_and_status_arrive_at_their_rates(
     runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
 ) -> None:
-    wait_for(host, lambda m: is_feedback(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_feedback(m.arbitration_id))
     counts: dict[int, int] = {}
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
@@ -141,7 +142,7 @@ def test_runner_feedback_and_status_arrive_at_their_rates(
 def test_runner_arm_drive_and_command_timeout(
     runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
 ) -> None:
-    wait_for(host, lambda m: is_status(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_status(m.arbitration_id))
     send(host, board_control(ARM, 0, None))
     drive = Driver(host, robot_config, 6.0)
     node = robot_config.wheels[Wheel.FRONT_RIGHT].node_id
@@ -152,14 +153,16 @@ def test_runner_arm_drive_and_command_timeout(
         fb = parse_feedback(msg.arbitration_id, bytes(msg.data))
         return fb.armed and abs(fb.velocity_radps - 6.0) < 0.05
 
-    wait_for(host, moving, between=drive)
+    wait_for_frame(host, moving, between=drive)
     # +6 rad/s in every board's sign: the mirrored left motors roll their wheels backwards, the
     # right ones forwards, so the robot turns counter-clockwise on the spot.
     pose = runner.truth().pose
     assert pose.theta > 0.01
     assert abs(pose.x) < 1e-3
     # The host stops sending: every board times out within command_timeout_s (+ a status period).
-    wait_for(host, status_of(node, lambda s: s.state == FAULT and s.faults == COMMAND_TIMEOUT))
+    wait_for_frame(
+        host, status_of(node, lambda s: s.state == FAULT and s.faults == COMMAND_TIMEOUT)
+    )
     with runner.locked() as robot:
         assert all(robot.board(w).faults & 0x08 for w in WHEEL_ORDER)
 
@@ -172,10 +175,10 @@ def test_runner_late_thread_takes_commands_at_their_bus_time(
     # bus (virtual: stamped when sent), so its watchdog must not trip; timed when the late
     # thread read them, every board saw a 0.15 s gap and latched COMMAND_TIMEOUT.
     node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
-    wait_for(host, lambda m: is_status(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_status(m.arbitration_id))
     send(host, board_control(ARM, 0, None))
     drive = Driver(host, robot_config, 2.0)
-    wait_for(host, status_of(node, lambda s: s.state == ARMED), between=drive)
+    wait_for_frame(host, status_of(node, lambda s: s.state == ARMED), between=drive)
 
     def keep_driving(seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -198,22 +201,22 @@ def test_runner_estop_latches_until_clear_faults(
     runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
 ) -> None:
     node = robot_config.wheels[Wheel.REAR_LEFT].node_id
-    wait_for(host, lambda m: is_status(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_status(m.arbitration_id))
     send(host, board_control(ARM, 0, None))
     send(host, estop(0))
-    wait_for(host, status_of(node, lambda s: s.state == FAULT and s.faults == ESTOP))
+    wait_for_frame(host, status_of(node, lambda s: s.state == FAULT and s.faults == ESTOP))
     send(host, board_control(ARM, 1, None))  # ignored in FAULT
     time.sleep(0.15)
-    wait_for(host, status_of(node, lambda s: s.faults == ESTOP))
+    wait_for_frame(host, status_of(node, lambda s: s.faults == ESTOP))
     send(host, board_control(CLEAR_FAULTS, 2, None))
-    wait_for(host, status_of(node, lambda s: s.state == IDLE and s.faults == 0))
+    wait_for_frame(host, status_of(node, lambda s: s.state == IDLE and s.faults == 0))
 
 
 def test_runner_fault_injection_silences_a_board_on_the_bus(
     runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
 ) -> None:
     node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
-    wait_for(host, lambda m: m.arbitration_id == 0x40 + node)
+    wait_for_frame(host, lambda m: m.arbitration_id == 0x40 + node)
     with runner.locked() as robot:
         robot.inject(SilenceFrames(Wheel.FRONT_LEFT, frames="feedback", duration_s=0.3))
     # Drain what was already queued, then 0.2 s without front_left feedback but with the others.
@@ -229,7 +232,7 @@ def test_runner_fault_injection_silences_a_board_on_the_bus(
     assert 0x40 + node not in seen
     others = {0x40 + robot_config.wheels[w].node_id for w in WHEEL_ORDER if w != Wheel.FRONT_LEFT}
     assert others <= seen
-    wait_for(host, lambda m: m.arbitration_id == 0x40 + node, timeout_s=1.0)  # it comes back
+    wait_for_frame(host, lambda m: m.arbitration_id == 0x40 + node, timeout_s=1.0)  # it comes back
 
 
 def test_runner_stop_closes_the_bus_it_opened(robot_config: RobotConfig, channel: str) -> None:
@@ -286,7 +289,7 @@ def test_runner_survives_garbage_frames(
     time.sleep(0.05)
     runner.check()
     assert runner.running
-    wait_for(host, lambda m: is_status(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_status(m.arbitration_id))
     assert runner.stats.frames_received >= 3
 
 
@@ -294,15 +297,17 @@ def test_runner_counts_bad_crc_and_stale_counters_then_latches(
     runner: SimRunner, host: can.BusABC, robot_config: RobotConfig
 ) -> None:
     node = robot_config.wheels[Wheel.FRONT_RIGHT].node_id
-    wait_for(host, lambda m: is_status(m.arbitration_id))
+    wait_for_frame(host, lambda m: is_status(m.arbitration_id))
     # In IDLE (no watchdog to race with): commands are checked and counted all the same.
     good = wheel_command(node, 1.0, counter=5)
     send(host, good)
     send(host, (good[0], bytes([good[1][0] ^ 0x10]) + good[1][1:]))  # bad CRC
     send(host, good)  # stale: counter 5 again
-    wait_for(host, status_of(node, lambda s: s.rejected_frames == 2 and s.faults == 0))
+    wait_for_frame(host, status_of(node, lambda s: s.rejected_frames == 2 and s.faults == 0))
     send(host, good)  # the third rejected frame in a row
-    wait_for(host, status_of(node, lambda s: s.state == FAULT and s.faults == BAD_COMMAND_FRAMES))
+    wait_for_frame(
+        host, status_of(node, lambda s: s.state == FAULT and s.faults == BAD_COMMAND_FRAMES)
+    )
 
 
 def test_runner_scenario_reboot_is_seen_on_the_bus(
@@ -317,10 +322,10 @@ def test_runner_scenario_reboot_is_seen_on_the_bus(
     )
     with SimRunner.open(robot, interface="virtual", channel=channel) as sim:
         send(host, board_control(ARM, 0, node))
-        wait_for(host, status_of(node, lambda s: s.state == ARMED))
+        wait_for_frame(host, status_of(node, lambda s: s.state == ARMED))
         before = time.monotonic()
         # After the reboot: a status with counter 0 in IDLE, having been silent for the downtime.
-        wait_for(host, status_of(node, lambda s: s.counter == 0 and s.state == IDLE))
+        wait_for_frame(host, status_of(node, lambda s: s.counter == 0 and s.state == IDLE))
         assert time.monotonic() - before > 0.1
         assert [r.event for r in robot.fault_log] == ["start"]
         sim.check()
@@ -339,14 +344,14 @@ def test_runner_that_cannot_keep_up_still_receives(
 ) -> None:
     node = robot_config.wheels[Wheel.FRONT_LEFT].node_id
     with SimRunner.open(_SlowRobot(robot_config), interface="virtual", channel=channel) as sim:
-        wait_for(host, lambda m: is_status(m.arbitration_id))
+        wait_for_frame(host, lambda m: is_status(m.arbitration_id))
         counter = [0]
 
         def keep_sending() -> None:
             send(host, board_control(ARM, counter[0], node))
             counter[0] = (counter[0] + 1) % 16
 
-        wait_for(host, status_of(node, lambda s: s.state == ARMED), between=keep_sending)
+        wait_for_frame(host, status_of(node, lambda s: s.state == ARMED), between=keep_sending)
         assert sim.stats.overruns > 0  # it really was behind
         assert sim.stats.frames_received > 0
 
@@ -369,6 +374,7 @@ class _BusyBus(can.BusABC):
         self.sent.append((time.monotonic(), msg))
 
 
+@pytest.mark.timing
 def test_runner_sends_on_time_while_host_frames_keep_arriving(robot_config: RobotConfig) -> None:
     # Each received frame catches the boards up to its arrival time, and with it the frames due
     # by then.  Those must leave at once.  Before the fix the runner sent only when it woke for
