@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import can
 import cantools
 import pytest
 
@@ -32,6 +33,7 @@ NODES_DBC = PACKAGE_DIR / "mecanum_nodes.dbc"
 PYPROJECT = Path(__file__).resolve().parents[2] / "pyproject.toml"
 CODEC = default_codec()
 NODE_IDS = range(CODEC.node_id_max + 1)
+Frames = list[tuple[int, bytes]]
 
 
 def _load_nodes_dbc() -> Any:
@@ -118,14 +120,22 @@ def test_nodes_dbc_decode_message_matches_codec_for_every_node() -> None:
         assert db.get_message_by_frame_id(frame_id).name == _expected_name(frame_id)
 
 
-def _candump_log(frame_id: int, data: bytes, i: int) -> str:
-    # candump -l, and python-can's writer for `run --record drive.log`
-    return f"({1700000000 + i * 0.001:.6f}) vcan0 {frame_id:03X}#{data.hex().upper()}"
+def _recorded(frames: Frames, tmp_path: Path) -> list[str]:
+    """The lines ``run --record drive.log`` writes: python-can's candump-log writer."""
+    path = tmp_path / "drive.log"
+    with can.Logger(str(path)) as log:
+        for i, (frame_id, data) in enumerate(frames):
+            log(can.Message(timestamp=1.7e9 + i * 1e-3, arbitration_id=frame_id, data=data,
+                            is_extended_id=False))  # fmt: skip
+    return path.read_text(encoding="utf-8").splitlines()
 
 
-def _candump_live(frame_id: int, data: bytes, i: int) -> str:
-    # candump vcan0
-    return f"  vcan0  {frame_id:03X}   [{len(data)}]  " + " ".join(f"{b:02X}" for b in data)
+def _candump(frames: Frames, tmp_path: Path) -> list[str]:
+    """The lines ``candump vcan0`` prints."""
+    return [
+        f"  vcan0  {frame_id:03X}   [{len(data)}]  " + " ".join(f"{b:02X}" for b in data)
+        for frame_id, data in frames
+    ]
 
 
 _DECODED = re.compile(r":: (?P<name>\w+)\((?P<signals>.*)\)$")
@@ -156,13 +166,12 @@ def _parse_signals(text: str) -> dict[str, float]:
     return out
 
 
-@pytest.mark.parametrize("line_of", [_candump_log, _candump_live], ids=["log", "live"])
+@pytest.mark.parametrize("text_of", [_recorded, _candump], ids=["recording", "candump"])
 def test_nodes_dbc_cantools_decode_command_line_decodes_every_node(
-    line_of: Callable[[int, bytes, int], str],
+    text_of: Callable[[Frames, Path], list[str]], tmp_path: Path
 ) -> None:
     frames = [CODEC.encode(m) for m in _every_node_message()]
-    lines = [line_of(frame_id, data, i) for i, (frame_id, data) in enumerate(frames)]
-    out = _cantools_decode(NODES_DBC, lines)
+    out = _cantools_decode(NODES_DBC, text_of(frames, tmp_path))
     for (frame_id, data), line in zip(frames, out, strict=True):
         match = _DECODED.search(line)
         assert match is not None, line
@@ -171,10 +180,10 @@ def test_nodes_dbc_cantools_decode_command_line_decodes_every_node(
         assert _parse_signals(match["signals"]) == pytest.approx(expected, rel=0, abs=1e-9), line
 
 
-def test_source_dbc_decodes_other_nodes_only_with_the_documented_mask() -> None:
+def test_source_dbc_decodes_other_nodes_only_with_the_documented_mask(tmp_path: Path) -> None:
     messages = [m for m in _every_node_message() if getattr(m, "node_id", None) == 3]
     frames = [CODEC.encode(m) for m in messages]
-    lines = [_candump_log(frame_id, data, i) for i, (frame_id, data) in enumerate(frames)]
+    lines = _recorded(frames, tmp_path)
     unmasked = _cantools_decode(DEFAULT_DBC, lines)
     assert all("Unknown frame id" in line for line in unmasked)
     masked = _cantools_decode(DEFAULT_DBC, lines, "--frame-id-mask", "0x7F0")
