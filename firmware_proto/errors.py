@@ -10,6 +10,9 @@ Hierarchy::
     │                          encode: a value that cannot be encoded (range, NaN, type)
     └── DatabaseError          the DBC breaks a rule the codec relies on (at construction)
 
+``FrameLengthError`` and ``CrcError`` carry ``expected`` and ``actual``; they share that
+constructor through a private base class, which is not part of the hierarchy users catch.
+
 :meth:`firmware_proto.codec.Codec.decode` raises nothing but these, whatever the input, so a
 receive thread catches :class:`ProtocolError` per frame, counts it and goes on.  Every error
 carries the ``arbitration_id`` of the frame (None when there is no frame, e.g. a bad DBC).
@@ -34,44 +37,40 @@ class UnknownFrameError(ProtocolError):
     """The arbitration id, message name or message class is not defined by the DBC."""
 
 
-class FrameLengthError(ProtocolError):
+class _MismatchError(ProtocolError):
+    """A received value that differs from the one the frame requires.
+
+    :param expected: the value required (None where it is not known).
+    :param actual: the value received.
+    """
+
+    def __init__(
+        self,
+        text: str,
+        *,
+        arbitration_id: int | None = None,
+        expected: int | None = None,
+        actual: int | None = None,
+    ) -> None:
+        super().__init__(text, arbitration_id=arbitration_id)
+        self.expected = expected
+        self.actual = actual
+
+
+class FrameLengthError(_MismatchError):
     """The frame's data length differs from the message's DLC.
 
     :param expected: the DLC the DBC defines (None when the id itself was unknown).
     :param actual: the length received.
     """
 
-    def __init__(
-        self,
-        text: str,
-        *,
-        arbitration_id: int | None = None,
-        expected: int | None = None,
-        actual: int | None = None,
-    ) -> None:
-        super().__init__(text, arbitration_id=arbitration_id)
-        self.expected = expected
-        self.actual = actual
 
-
-class CrcError(ProtocolError):
+class CrcError(_MismatchError):
     """The CRC byte does not match the CRC computed over the frame id and the payload.
 
     :param expected: the CRC computed from the frame.
     :param actual: the CRC byte received.
     """
-
-    def __init__(
-        self,
-        text: str,
-        *,
-        arbitration_id: int | None = None,
-        expected: int | None = None,
-        actual: int | None = None,
-    ) -> None:
-        super().__init__(text, arbitration_id=arbitration_id)
-        self.expected = expected
-        self.actual = actual
 
 
 class ValueRangeError(ProtocolError):
