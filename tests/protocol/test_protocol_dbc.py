@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import logging
 import subprocess
 import sys
-import warnings
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 import cantools
@@ -26,14 +26,11 @@ from firmware_proto.messages import (
 
 
 def test_dbc_loads_strict_without_warnings_or_log_records(
-    caplog: pytest.LogCaptureFixture,
+    no_warnings: Callable[[], AbstractContextManager[None]],
 ) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with caplog.at_level(logging.DEBUG):
-            db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
-            Codec(db)
-    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+    with no_warnings():
+        db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
+        Codec(db)
     assert {m.name for m in db.messages} == set(MESSAGE_TYPES)
 
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
-import logging
 import re
 import subprocess
 import sys
 import tomllib
-import warnings
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
@@ -62,13 +61,10 @@ def _expected_name(frame_id: int) -> str:
 
 
 def test_nodes_dbc_loads_strict_without_warnings_or_log_records(
-    caplog: pytest.LogCaptureFixture,
+    no_warnings: Callable[[], AbstractContextManager[None]],
 ) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with caplog.at_level(logging.DEBUG):
-            db = _load_nodes_dbc()
-    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+    with no_warnings():
+        db = _load_nodes_dbc()
     # One message per id the protocol uses: 3 fixed + 3 per-node x 16 nodes.
     assert sorted(m.frame_id for m in db.messages) == sorted(
         i for frame in CODEC.frames for i in frame.frame_ids
