@@ -7,9 +7,9 @@ strict and happens here, once, at the edge: malformed JSON, a JSON ``NaN``/``Inf
 duplicate or unknown key, a wrong type (``true`` is not a number), a non-finite or out-of-range
 number all raise :class:`RequestError`, whose :meth:`RequestError.to_reply` names the field.
 
-Pure and light: standard library only (plus :mod:`mecanum_drive.errors`), so the client
-(:mod:`mecanum_drive.api.client`) and the jog tool can share the schema without importing numpy,
-python-can or the control core.
+Pure and light: standard library only (plus :mod:`mecanum_drive.errors` and the serializer,
+:mod:`mecanum_drive.plain_data`), so the client (:mod:`mecanum_drive.api.client`) and the jog
+tool can share the schema without importing numpy, python-can or the control core.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any, TypeAlias
 
 from mecanum_drive.errors import MecanumDriveError
+from mecanum_drive.plain_data import dumps
 
 #: The API version a server speaks; ``hello`` reports it, a client may insist on it.
 API_VERSION = 1
@@ -485,26 +486,30 @@ def event(topic: Topic, seq: int, data: Mapping[str, Any]) -> dict[str, Any]:
     return {"type": "event", "topic": topic.value, "seq": seq, "data": dict(data)}
 
 
+#: The tail of an :func:`event`'s encoding with empty ``data`` (``data`` is its last key).
+_EMPTY_DATA_TAIL = b'"data":{}}'
+
+
+def encode_event(topic: Topic, seq: int, data: bytes) -> bytes:
+    """:func:`encode` of :func:`event`, around ``data``, the payload already encoded: a topic's
+    payload is encoded once per tick, whatever the number of its subscribers.
+
+    :raises ValueError: longer than :data:`MAX_MESSAGE_BYTES`.
+    """
+    envelope = encode(event(topic, seq, {}))
+    packet = envelope[: -len(_EMPTY_DATA_TAIL)] + b'"data":' + data + b"}"
+    if len(packet) > MAX_MESSAGE_BYTES:
+        raise ValueError(f"message of {len(packet)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    return packet
+
+
 def encode(message: Mapping[str, Any]) -> bytes:
-    """One message as a packet: compact JSON, non-finite floats as null (strict JSON).
+    """One message as a packet: :func:`~mecanum_drive.plain_data.dumps`, compact strict JSON
+    (non-finite floats as null, dataclasses and enums as plain data).
 
     :raises ValueError: longer than :data:`MAX_MESSAGE_BYTES` (a server bug, not user input).
     """
-    try:
-        text = json.dumps(message, separators=(",", ":"), allow_nan=False)
-    except ValueError:
-        text = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False)
-    data = text.encode("utf-8")
+    data = dumps(message).encode("utf-8")
     if len(data) > MAX_MESSAGE_BYTES:
         raise ValueError(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
     return data
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value

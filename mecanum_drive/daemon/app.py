@@ -46,6 +46,7 @@ from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
 from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
 from mecanum_drive.errors import DriveError
 from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
+from mecanum_drive.plain_data import to_plain
 
 if TYPE_CHECKING:
     from mecanum_drive.bus.can_port import CanDriveHardware
@@ -161,7 +162,7 @@ class DaemonBackend:
         data["simulate"] = self._sim is not None
         if self._sim is not None:
             data["truth"] = self._truth(full=False)
-            data["sim"] = dataclasses.asdict(self._sim.stats)
+            data["sim"] = to_plain(self._sim.stats)
         self._health_cache = (now, data)
         return dict(data)
 
@@ -171,13 +172,14 @@ class DaemonBackend:
         sample = self._sim.truth()
         data: dict[str, Any] = {
             "stamp_s": sample.time_s,
-            "pose": {"x": sample.pose.x, "y": sample.pose.y, "theta": sample.pose.theta},
-            "twist": {"vx": sample.twist.vx, "vy": sample.twist.vy, "wz": sample.twist.wz},
+            "pose": sample.pose,
+            "twist": sample.twist,
             "distance_m": sample.distance_m,
         }
         if full:
-            data["wheels"] = {w.wheel.value: w.as_dict() for w in sample.wheels}
-        return data
+            data["wheels"] = {w.wheel: w.as_dict() for w in sample.wheels}
+        plain: dict[str, Any] = to_plain(data)
+        return plain
 
 
 class Daemon:

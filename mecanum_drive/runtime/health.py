@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +13,7 @@ from mecanum_drive.bus.port import LinkStats
 from mecanum_drive.command.drive_state import BoardView, DriveState
 from mecanum_drive.core.se2 import Twist
 from mecanum_drive.core.wheels import WheelSpeeds
+from mecanum_drive.plain_data import to_plain
 
 
 class TimingWindow:
@@ -133,18 +133,7 @@ class HealthSnapshot:
     realtime: tuple[str, ...]
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data for JSON (NaN becomes None)."""
-        cleaned: dict[str, Any] = _clean(dataclasses.asdict(self))
-        return cleaned
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, DriveState):
-        return value.value
-    return value
+        """Plain data for JSON (:func:`~mecanum_drive.plain_data.to_plain`: NaN becomes None,
+        ``state`` its name)."""
+        data: dict[str, Any] = to_plain(self)
+        return data

@@ -32,6 +32,7 @@ from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.kinematics import MecanumKinematics
 from mecanum_drive.core.se2 import Pose2D, Twist, integrate
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.plain_data import to_plain
 from mecanum_drive.sim.board import Frame, WheelBoard
 from mecanum_drive.sim.faults import (
     AddLatency,
@@ -79,20 +80,11 @@ class WheelTruth:
     down: bool
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data (for JSON)."""
-        return {
-            "node_id": self.node_id,
-            "state": self.state.name,
-            "faults": [f.name for f in FaultFlags if f in self.faults],
-            "speed_radps": self.speed_radps,
-            "ground_speed_radps": self.ground_speed_radps,
-            "target_radps": self.target_radps,
-            "angle_rad": self.angle_rad,
-            "encoder_counts": self.encoder_counts,
-            "ground_fraction": self.ground_fraction,
-            "encoder_frozen": self.encoder_frozen,
-            "down": self.down,
-        }
+        """Plain data (for JSON): the fields but ``wheel`` (the key it is filed under), the
+        state by name, the faults as a list of names."""
+        data: dict[str, Any] = to_plain(self)
+        del data["wheel"]
+        return data
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,14 +104,18 @@ class TruthSample:
     distance_m: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data (one line of the truth log)."""
-        return {
-            "t": self.time_s,
-            "pose": {"x": self.pose.x, "y": self.pose.y, "theta": self.pose.theta},
-            "twist": {"vx": self.twist.vx, "vy": self.twist.vy, "wz": self.twist.wz},
-            "distance_m": self.distance_m,
-            "wheels": {w.wheel.value: w.as_dict() for w in self.wheels},
-        }
+        """Plain data (one line of the truth log): ``time_s`` as ``t``, the wheels keyed by
+        name."""
+        data: dict[str, Any] = to_plain(
+            {
+                "t": self.time_s,
+                "pose": self.pose,
+                "twist": self.twist,
+                "distance_m": self.distance_m,
+                "wheels": {w.wheel: w.as_dict() for w in self.wheels},
+            }
+        )
+        return data
 
 
 class SimulatedRobot:
