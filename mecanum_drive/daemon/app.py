@@ -43,8 +43,9 @@ from mecanum_drive.command.drive_state import Request
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.se2 import Pose2D, Twist, wrap_angle
 from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
-from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
+from mecanum_drive.daemon.server import DriveServer, bind_socket
 from mecanum_drive.errors import DriveError
+from mecanum_drive.ipc.packet_server import BoundSocket
 from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
 from mecanum_drive.plain_data import to_plain
 
@@ -426,10 +427,7 @@ class Daemon:
         """Start-up failed between binding the socket and starting the server."""
         bound, self._bound = self._bound, None
         if bound is not None:
-            bound.sock.close()
-            with contextlib.suppress(OSError):
-                if os.stat(bound.path).st_ino == bound.inode[1]:
-                    os.unlink(bound.path)
+            bound.close()
 
     # -- status ------------------------------------------------------------------------------------
 

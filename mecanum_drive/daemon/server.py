@@ -1,16 +1,16 @@
-"""The local socket server: AF_UNIX SOCK_SEQPACKET, one JSON request per packet (docs/api.md).
+"""The daemon's API over the local socket: one JSON request per packet (docs/api.md).
 
-One thread (``mecanum-api``) owns every socket, with :mod:`selectors` and non-blocking sockets,
-so nothing a client does can block the control loop:
+The socket, its thread and the non-blocking reads and sends are
+:class:`~mecanum_drive.ipc.packet_server.PacketServer`'s (``mecanum-api``); this module is the
+protocol on top, so nothing a client does can block the control loop:
 
 * **Validation at the edge**: each packet goes through :func:`~mecanum_drive.api.protocol.
   parse_request`; a refused one gets an error reply naming the field and never reaches the
-  :class:`DriveBackend`.
+  :class:`DriveBackend`.  Every error reply carries the request's id once it was read.
 * **Rate limit per client**: a token bucket (``daemon.client_rate_hz``, ``daemon.client_burst``).
   Packets beyond it are read and dropped without parsing, and counted; after ``client_burst``
   drops in a row the client is not read for :data:`MUTE_S`, so the kernel pushes back on it
   (its sends block or fail with EAGAIN) instead of the server spending CPU on it.
-* **Bounded work per wake-up**: at most :data:`READ_BUDGET` packets per client, then the others.
 * **Drop-if-busy**: replies and events are sent with non-blocking ``send``; a client whose
   receive buffer is full loses that packet (counted; an event's ``seq`` shows the gap).
 * **Disconnect**: a client that vanishes while it was driving (the last twist came from it and
@@ -21,14 +21,9 @@ so nothing a client does can block the control loop:
 
 from __future__ import annotations
 
-import contextlib
 import grp
 import logging
-import os
-import selectors
 import socket
-import struct
-import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -52,27 +47,31 @@ from mecanum_drive.api.protocol import (
     Topic,
     Unsubscribe,
     encode,
+    encode_event,
     parse_request,
     reply_error,
     reply_ok,
 )
-from mecanum_drive.config import MAX_SOCKET_PATH_BYTES, DaemonConfig
-from mecanum_drive.errors import ConfigError, ConfigIssue, DriveError, SetpointError
-from mecanum_drive.ipc.unix_socket import SocketFileState, socket_file_state
+from mecanum_drive.config import DaemonConfig
+from mecanum_drive.errors import ConfigError, ConfigIssue, DriveError, SetpointError, UsageError
+from mecanum_drive.ipc.packet_server import (
+    BindProblem,
+    BoundSocket,
+    Connection,
+    PacketServer,
+    PeerCredentials,
+    SendResult,
+    SocketBindError,
+    bind_packet_socket,
+)
 from mecanum_drive.throttle import ThrottledLogger
 
 log = logging.getLogger(__name__)
 
-#: Packets read from one client per wake-up before the others get their turn.
-READ_BUDGET = 64
 #: How long a client that overran its rate limit by a whole burst is not read, s.
 MUTE_S = 0.1
-#: Longest sleep of the server thread when nothing is due, s (bounds the stop latency).
-IDLE_WAKE_S = 0.25
-#: The socket's listen backlog.
-BACKLOG = 16
-
-_PEERCRED = struct.Struct("3i")
+#: What a user can do about a configured socket path that cannot be used.
+SOCKET_PATH_HINT = "pass --socket PATH or set daemon.socket_path"
 
 
 class DriveBackend(Protocol):
@@ -109,12 +108,9 @@ class DriveBackend(Protocol):
 
 @dataclass(slots=True)
 class ServerCounters:
-    """Lifetime counters of the server (``server`` in the health topic)."""
+    """Lifetime counters of the protocol (``server`` in the health topic, with the transport's
+    ``accepted``, ``refused``, ``disconnected`` and ``packets``)."""
 
-    accepted: int = 0
-    refused: int = 0
-    disconnected: int = 0
-    packets: int = 0
     requests_ok: int = 0
     requests_failed: int = 0
     rate_limited: int = 0
@@ -133,17 +129,11 @@ class _Subscription:
     next_due_s: float
 
 
-@dataclass(slots=True)
-class _Client:
-    sock: socket.socket
-    fd: int
-    pid: int
-    uid: int
-    name: str
+@dataclass(slots=True, eq=False, kw_only=True)
+class _Client(Connection):
     tokens: float
     refilled_s: float
     overflow: int = 0
-    muted_until_s: float | None = None
     subscription: _Subscription | None = None
     seq: int = 0
     driving: bool = False
@@ -151,7 +141,7 @@ class _Client:
     events_dropped: int = 0
 
 
-class DriveServer:
+class DriveServer(PacketServer[_Client]):
     """The socket server (see the module docstring).
 
     :param backend: the daemon side of every request.
@@ -160,6 +150,8 @@ class DriveServer:
     :param bound: a socket already bound by :func:`bind_socket` (then ``path`` is its path).
     :param clock: monotonic seconds (injectable for tests).
     """
+
+    thread_name = "mecanum-api"
 
     def __init__(
         self,
@@ -170,127 +162,52 @@ class DriveServer:
         bound: BoundSocket | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        super().__init__(
+            bound.path if bound is not None else (path if path is not None else cfg.socket_path),
+            max_clients=cfg.max_clients,
+            max_packet_bytes=MAX_REQUEST_BYTES,
+            logger=log,
+            clock=clock,
+        )
         self._backend = backend
         self._cfg = cfg
-        if bound is not None:
-            self.path = bound.path
-        else:
-            self.path = os.path.abspath(path if path is not None else cfg.socket_path)
-        self._bound = bound
-        self._clock = clock
+        self._unserved = bound
         self._ctx = ParseContext(max_rate_hz=cfg.telemetry_hz, topics=backend.topics())
-        self._sel = selectors.DefaultSelector()
-        self._listener: socket.socket | None = None
-        self._inode: tuple[int, int] | None = None
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._clients: dict[int, _Client] = {}
-        self._muted: dict[int, _Client] = {}
         self._counters = ServerCounters()
-        self._lock = threading.Lock()  # guards the counters snapshot only
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._error: BaseException | None = None
         self._log = ThrottledLogger(log, interval_s=5.0)
         self._refusal_log = ThrottledLogger(log, interval_s=5.0)
-        self._closed = False
-
-    # -- lifecycle -------------------------------------------------------------------------------
 
     def open(self) -> None:
         """Listen on the socket given at construction, or bind one now (:func:`bind_socket`)."""
-        if self._listener is not None:
+        if self._bound is not None:
             return
-        bound = self._bound or bind_socket(self.path, self._cfg)
-        self._bound = None
-        self._inode = bound.inode
-        self._listener = bound.sock
-        self._sel.register(bound.sock, selectors.EVENT_READ, None)
-        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
-
-    def start(self) -> None:
-        """:meth:`open` if needed, then run :meth:`serve_once` in the server thread."""
-        if self._thread is not None:
-            raise RuntimeError("DriveServer already started")
-        self.open()
-        self._thread = threading.Thread(target=self._main, name="mecanum-api", daemon=True)
-        self._thread.start()
-
-    def _main(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self.serve_once(IDLE_WAKE_S)
-        except BaseException as exc:  # the daemon's main loop sees it through .error
-            self._error = exc
-            log.exception("socket server thread died")
-
-    @property
-    def error(self) -> BaseException | None:
-        """What killed the server thread, if anything did."""
-        return self._error
-
-    @property
-    def alive(self) -> bool:
-        """True while the server thread runs (or was never started)."""
-        return self._thread is None or self._thread.is_alive()
-
-    def stop(self) -> None:
-        """Stop the thread, close every connection, remove the socket file.  Idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stop.set()
-        with contextlib.suppress(OSError):
-            self._wake_w.send(b"x")
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            if self._thread.is_alive():
-                log.error("socket server thread did not stop within 2 s")
-        for client in list(self._clients.values()):
-            self._drop_client(client, "server stopping")
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
-            self._unlink_own_socket()
-        self._sel.close()
-        self._wake_r.close()
-        self._wake_w.close()
-
-    def _unlink_own_socket(self) -> None:
-        try:
-            st = os.stat(self.path)
-        except OSError:
-            return
-        if (st.st_dev, st.st_ino) == self._inode:
-            try:
-                os.unlink(self.path)
-            except OSError as exc:
-                log.warning("cannot remove %s: %s", self.path, exc)
+        bound, self._unserved = self._unserved, None
+        self.listen(bound or bind_socket(self.path, self._cfg))
 
     # -- statistics ------------------------------------------------------------------------------
 
     def counters(self) -> dict[str, Any]:
         """The counters and the connected clients (any thread)."""
-        with self._lock:
+        transport = self.transport_counters()
+        clients = [
+            {
+                "name": cl.name,
+                "pid": cl.peer.pid,
+                "uid": cl.peer.uid,
+                "rate_limited": cl.rate_limited,
+                "events_dropped": cl.events_dropped,
+                "subscribed": cl.subscription is not None,
+            }
+            for cl in self.connections()
+        ]
+        with self._counters_lock:
             c = self._counters
-            clients = [
-                {
-                    "name": cl.name,
-                    "pid": cl.pid,
-                    "uid": cl.uid,
-                    "rate_limited": cl.rate_limited,
-                    "events_dropped": cl.events_dropped,
-                    "subscribed": cl.subscription is not None,
-                }
-                for cl in list(self._clients.values())
-            ]
             return {
                 "clients": clients,
-                "accepted": c.accepted,
-                "refused": c.refused,
-                "disconnected": c.disconnected,
-                "packets": c.packets,
+                "accepted": transport.accepted,
+                "refused": transport.refused,
+                "disconnected": transport.disconnected,
+                "packets": transport.packets,
                 "requests_ok": c.requests_ok,
                 "requests_failed": c.requests_failed,
                 "rate_limited": c.rate_limited,
@@ -302,100 +219,54 @@ class DriveServer:
                 "errors": dict(c.errors),
             }
 
-    # -- one wake-up -----------------------------------------------------------------------------
+    # -- connections -----------------------------------------------------------------------------
 
-    def serve_once(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` (less when an event or an unmute is due), then serve."""
-        now = self._clock()
-        wait = min(timeout_s, max(0.0, self._next_due_s(now) - now))
-        for key, _mask in self._sel.select(wait):
-            sock = key.fileobj
-            if sock is self._listener:
-                self._accept()
-            elif sock is self._wake_r:
-                with contextlib.suppress(BlockingIOError):
-                    self._wake_r.recv(64)
-            else:
-                client = self._clients.get(key.fd)
-                if client is not None:
-                    self._read(client)
-        now = self._clock()
-        self._unmute(now)
-        self._publish(now)
+    def new_connection(self, sock: socket.socket, peer: PeerCredentials) -> _Client:
+        return _Client(
+            sock=sock,
+            fd=sock.fileno(),
+            peer=peer,
+            name=f"pid {peer.pid}",
+            tokens=float(self._cfg.client_burst),
+            refilled_s=self._clock(),
+        )
 
-    def _next_due_s(self, now: float) -> float:
-        due = now + IDLE_WAKE_S
-        for client in self._clients.values():
-            sub = client.subscription
-            if sub is not None and sub.next_due_s < due:
-                due = sub.next_due_s
-            if client.muted_until_s is not None and client.muted_until_s < due:
-                due = client.muted_until_s
-        return due
-
-    def _accept(self) -> None:
-        assert self._listener is not None
-        for _ in range(BACKLOG):
-            try:
-                conn, _addr = self._listener.accept()
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:  # EMFILE and friends: log, try again at the next wake-up
-                self._log.warning("accept failed: %s", exc)
-                return
-            conn.setblocking(False)
-            pid, uid, _gid = _peer_credentials(conn)
-            if len(self._clients) >= self._cfg.max_clients:
-                self._count(refused=1)
-                _send_quietly(
-                    conn,
-                    reply_error(
-                        None,
-                        ErrorCode.TOO_MANY_CLIENTS,
-                        f"at most {self._cfg.max_clients} clients (daemon.max_clients)",
-                    ),
-                )
-                conn.close()
-                self._log.warning("refused a client (pid %d): max_clients reached", pid)
-                continue
-            now = self._clock()
-            client = _Client(
-                sock=conn,
-                fd=conn.fileno(),
-                pid=pid,
-                uid=uid,
-                name=f"pid {pid}",
-                tokens=float(self._cfg.client_burst),
-                refilled_s=now,
+    def refusal(self) -> bytes:
+        return encode(
+            reply_error(
+                None,
+                ErrorCode.TOO_MANY_CLIENTS,
+                f"at most {self._cfg.max_clients} clients (daemon.max_clients)",
             )
-            with self._lock:
-                self._clients[client.fd] = client
-                self._counters.accepted += 1
-            self._sel.register(conn, selectors.EVENT_READ, None)
-            log.info("client connected: pid %d uid %d", pid, uid)
+        )
 
-    def _read(self, client: _Client) -> None:
-        sock = client.sock
-        for _ in range(READ_BUDGET):
-            try:
-                packet = sock.recv(MAX_REQUEST_BYTES + 1)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:
-                self._drop_client(client, f"receive failed: {exc}")
-                return
-            if not packet:  # end of connection (an empty packet reads the same: see docs)
-                self._drop_client(client, "disconnected")
-                return
-            self._count(packets=1)
-            if not self._take_token(client):
-                if client.overflow >= self._cfg.client_burst:
-                    self._mute(client)
-                    return
-                continue
-            self._handle(client, packet)
-            if client.fd not in self._clients:
-                return
+    def on_disconnect(self, conn: _Client, why: str) -> None:
+        del why
+        if not conn.driving:
+            return
+        try:
+            self._backend.set_twist(0.0, 0.0, 0.0)
+        except Exception:
+            self._log.exception("zeroing the twist of a vanished client failed")
+            return
+        self._count(zeroed_on_disconnect=1)
+        log.warning("client %s vanished while driving: twist set to zero", conn.name)
+
+    def handle_packet(self, conn: _Client, packet: bytes) -> None:
+        if self._take_token(conn):
+            self._handle(conn, packet)
+        elif conn.overflow >= self._cfg.client_burst:
+            self._mute(conn)
+
+    def next_due_s(self, now_s: float) -> float | None:
+        del now_s
+        subs = [c.subscription for c in self._clients.values() if c.subscription is not None]
+        return min((sub.next_due_s for sub in subs), default=None)
+
+    def after_wake(self, now_s: float) -> None:
+        self._publish(now_s)
+
+    # -- rate limit ------------------------------------------------------------------------------
 
     def _take_token(self, client: _Client) -> bool:
         now = self._clock()
@@ -414,10 +285,8 @@ class DriveServer:
         return False
 
     def _mute(self, client: _Client) -> None:
-        client.muted_until_s = self._clock() + MUTE_S
         client.overflow = 0
-        self._sel.unregister(client.sock)
-        self._muted[client.fd] = client
+        self.pause(client, self._clock() + MUTE_S)
         self._count(mutes=1)
         self._log.warning(
             "client %s exceeds daemon.client_rate_hz = %g (burst %d): %d requests dropped so "
@@ -429,56 +298,31 @@ class DriveServer:
             MUTE_S,
         )
 
-    def _unmute(self, now: float) -> None:
-        if not self._muted:
-            return
-        for fd, client in list(self._muted.items()):
-            if client.muted_until_s is not None and now >= client.muted_until_s:
-                client.muted_until_s = None
-                del self._muted[fd]
-                if fd in self._clients:
-                    self._sel.register(client.sock, selectors.EVENT_READ, None)
-
-    def _drop_client(self, client: _Client, why: str) -> None:
-        if self._clients.get(client.fd) is not client:
-            return
-        with self._lock:
-            del self._clients[client.fd]
-            self._counters.disconnected += 1
-        self._muted.pop(client.fd, None)
-        with contextlib.suppress(KeyError, ValueError):
-            self._sel.unregister(client.sock)
-        client.sock.close()
-        log.info("client %s: %s", client.name, why)
-        if client.driving:
-            self._zero_twist(client)
-
-    def _zero_twist(self, client: _Client) -> None:
-        try:
-            self._backend.set_twist(0.0, 0.0, 0.0)
-        except Exception:
-            self._log.exception("zeroing the twist of a vanished client failed")
-            return
-        self._count(zeroed_on_disconnect=1)
-        log.warning("client %s vanished while driving: twist set to zero", client.name)
-
     # -- requests --------------------------------------------------------------------------------
 
     def _handle(self, client: _Client, packet: bytes) -> None:
+        request: ParsedRequest | None = None
         try:
             request = parse_request(packet, self._ctx)
             result = self._dispatch(client, request)
             reply = reply_ok(request.id, result)
             self._count(requests_ok=1)
         except RequestError as exc:
+            if request is not None and exc.request_id is None:
+                exc.request_id = request.id  # refused after parsing (e.g. by the setpoint limits)
             reply = exc.to_reply()
             self._count_error(exc.code)
             self._refusal_log.warning("client %s: refused request: %s", client.name, exc)
         except Exception as exc:
-            reply = reply_error(None, ErrorCode.INTERNAL, f"internal error: {type(exc).__name__}")
+            reply = reply_error(
+                None if request is None else request.id,
+                ErrorCode.INTERNAL,
+                f"internal error: {type(exc).__name__}",
+            )
             self._count_error(ErrorCode.INTERNAL)
             self._log.exception("client %s: internal error handling a request", client.name)
-        self._send(client, encode(reply), event=False)
+        if self.send(client, encode(reply)) is SendResult.DROPPED:
+            self._count(reply_drops=1)
 
     def _dispatch(self, client: _Client, request: ParsedRequest) -> Mapping[str, Any]:
         backend = self._backend
@@ -507,8 +351,8 @@ class DriveServer:
             return {"was_subscribed": was}
         assert isinstance(request, Hello)
         if request.client:
-            client.name = f"{request.client!r} (pid {client.pid})"
-            log.info("client pid %d is %r", client.pid, request.client)
+            client.name = f"{request.client!r} (pid {client.peer.pid})"
+            log.info("client pid %d is %r", client.peer.pid, request.client)
         info = dict(backend.info())
         info.update(
             api_version=API_VERSION,
@@ -525,24 +369,7 @@ class DriveServer:
             other.driving = False
         client.driving = moving
 
-    # -- sending ---------------------------------------------------------------------------------
-
-    def _send(self, client: _Client, data: bytes, *, event: bool) -> bool:
-        try:
-            client.sock.send(data)
-        except (BlockingIOError, InterruptedError):
-            if event:
-                client.events_dropped += 1
-                self._count(event_drops=1)
-            else:
-                self._count(reply_drops=1)
-            return False
-        except OSError as exc:
-            self._drop_client(client, f"send failed: {exc}")
-            return False
-        if event:
-            self._count(events_sent=1)
-        return True
+    # -- events ----------------------------------------------------------------------------------
 
     def _publish(self, now: float) -> None:
         payloads: dict[Topic, bytes] = {}
@@ -558,9 +385,13 @@ class DriveServer:
                 if body is None:
                     body = payloads[topic] = self._payload(topic)
                 client.seq += 1
-                header = f'{{"type":"event","topic":"{topic.value}","seq":{client.seq},"data":'
-                sent = self._send(client, header.encode() + body + b"}", event=True)
-                if not sent and client.fd not in self._clients:
+                result = self.send(client, encode_event(topic, client.seq, body))
+                if result is SendResult.SENT:
+                    self._count(events_sent=1)
+                elif result is SendResult.DROPPED:
+                    client.events_dropped += 1
+                    self._count(event_drops=1)
+                else:
                     break
 
     def _payload(self, topic: Topic) -> bytes:
@@ -574,101 +405,67 @@ class DriveServer:
     # -- counting --------------------------------------------------------------------------------
 
     def _count(self, **deltas: int) -> None:
-        with self._lock:
+        with self._counters_lock:
             c = self._counters
             for name, delta in deltas.items():
                 setattr(c, name, getattr(c, name) + delta)
 
     def _count_error(self, code: ErrorCode) -> None:
-        with self._lock:
+        with self._counters_lock:
             self._counters.requests_failed += 1
             errors = self._counters.errors
             errors[code.value] = errors.get(code.value, 0) + 1
 
 
-@dataclass(frozen=True, slots=True)
-class BoundSocket:
-    """A listening socket and the identity of its file (removed on stop only if still ours)."""
+def bind_socket(path: str, cfg: DaemonConfig, *, option: str | None = None) -> BoundSocket:
+    """Create the API's listening socket at ``path`` with the configured mode and group.
 
-    sock: socket.socket
-    path: str
-    inode: tuple[int, int]
-
-
-def bind_socket(path: str, cfg: DaemonConfig) -> BoundSocket:
-    """Create the listening socket at ``path`` with the configured mode and group.
-
-    :raises ConfigError: the directory is missing, the path is something else than a socket,
-        the group is unknown, or permissions forbid it (a restart cannot help: exit 78).
-    :raises DriveError: another daemon is listening on the path.
+    :param option: the command-line option ``path`` came from (e.g. ``"--socket"``); None: it
+        is ``daemon.socket_path`` from the configuration.
+    :raises UsageError: the path given by ``option`` cannot be used (exit 2).
+    :raises ConfigError: the configured path cannot be used (its directory is missing, it is
+        something else than a socket, permissions forbid it), or the group is unknown or cannot
+        be set: a restart cannot help (exit 78).
+    :raises DriveError: another daemon is listening on the path, or binding failed otherwise.
     """
-    path = os.path.abspath(path)
-    key = "daemon.socket_path"
-    if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
-        raise ConfigError(
-            [ConfigIssue(key, f"{path!r} is longer than {MAX_SOCKET_PATH_BYTES} bytes (AF_UNIX)")]
-        )
-    parent = os.path.dirname(path)
-    if not os.path.isdir(parent):
-        raise ConfigError(
-            [ConfigIssue(key, f"directory {parent!r} does not exist (systemd: RuntimeDirectory=)")]
-        )
-    _remove_stale_socket(path)
     gid = _group_id(cfg.socket_group)
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
     try:
-        try:
-            sock.bind(path)
-        except PermissionError as exc:
-            raise ConfigError(
-                [ConfigIssue(key, f"cannot create {path!r}: {exc.strerror}")]
-            ) from exc
-        except OSError as exc:
-            raise DriveError(f"cannot bind {path!r}: {exc}") from exc
-        # Nobody can connect before listen(): mode and group are set first (no umask window).
-        try:
-            os.chmod(path, cfg.socket_mode_bits)
-            if gid is not None:
-                os.chown(path, -1, gid)
-        except OSError as exc:
-            os.unlink(path)
-            raise ConfigError(
-                [
-                    ConfigIssue(
-                        "daemon.socket_group" if gid is not None else "daemon.socket_mode",
-                        f"cannot set mode {cfg.socket_mode} / group {cfg.socket_group!r} on "
-                        f"{path!r}: {exc.strerror}",
-                    )
-                ]
-            ) from exc
-        sock.listen(BACKLOG)
-        sock.setblocking(False)
-        st = os.stat(path)
-    except BaseException:
-        sock.close()
-        raise
+        bound = bind_packet_socket(path, mode=cfg.socket_mode_bits, gid=gid)
+    except SocketBindError as exc:
+        raise _bind_error(exc, cfg, option) from exc
     log.info(
         "listening on %s (mode %s, group %s, api v%d)",
-        path,
+        bound.path,
         cfg.socket_mode,
         cfg.socket_group or "<daemon's>",
         API_VERSION,
     )
-    return BoundSocket(sock, path, (st.st_dev, st.st_ino))
+    return bound
 
 
-def _peer_credentials(conn: socket.socket) -> tuple[int, int, int]:
-    try:
-        raw = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, _PEERCRED.size)
-    except (OSError, AttributeError):
-        return (-1, -1, -1)
-    pid, uid, gid = _PEERCRED.unpack(raw)
-    return (pid, uid, gid)
-
-
-def _send_quietly(conn: socket.socket, message: Mapping[str, Any]) -> None:
-    with contextlib.suppress(OSError):
-        conn.send(encode(message))
+def _bind_error(exc: SocketBindError, cfg: DaemonConfig, option: str | None) -> Exception:
+    """Whose mistake a bind failure is: the command line's, the configuration's, or neither."""
+    if exc.problem is BindProblem.IN_USE:
+        return DriveError(f"another daemon is listening on {exc.path!r}")
+    if exc.problem is BindProblem.OS_ERROR:
+        return DriveError(f"socket {exc}")
+    if exc.problem is BindProblem.MODE:
+        key = "daemon.socket_group" if cfg.socket_group is not None else "daemon.socket_mode"
+        cause = exc.__cause__
+        why = cause.strerror if isinstance(cause, OSError) and cause.strerror else exc.reason
+        return ConfigError(
+            [
+                ConfigIssue(
+                    key,
+                    f"cannot set mode {cfg.socket_mode} / group {cfg.socket_group!r} on "
+                    f"{exc.path!r}: {why}",
+                )
+            ]
+        )
+    if option is not None:
+        return UsageError(f"{option} {exc}")
+    systemd = " (systemd: RuntimeDirectory=)" if exc.problem is BindProblem.NO_DIRECTORY else ""
+    return ConfigError([ConfigIssue("daemon.socket_path", f"{exc}{systemd}; {SOCKET_PATH_HINT}")])
 
 
 def _group_id(name: str | None) -> int | None:
@@ -680,20 +477,3 @@ def _group_id(name: str | None) -> int | None:
         raise ConfigError(
             [ConfigIssue("daemon.socket_group", f"got {name!r}, expected an existing group")]
         ) from None
-
-
-def _remove_stale_socket(path: str) -> None:
-    """Remove a socket file left by a dead daemon; refuse a live one or a non-socket."""
-    try:
-        state = socket_file_state(path)
-    except OSError as exc:
-        raise DriveError(f"cannot probe the existing socket {path!r}: {exc}") from exc
-    if state is SocketFileState.NOT_SOCKET:
-        raise ConfigError(
-            [ConfigIssue("daemon.socket_path", f"{path!r} exists and is not a socket")]
-        )
-    if state is SocketFileState.LIVE:
-        raise DriveError(f"another daemon is listening on {path!r}")
-    if state is SocketFileState.STALE:
-        log.info("removing stale socket %s", path)
-        os.unlink(path)

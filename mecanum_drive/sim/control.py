@@ -25,19 +25,24 @@ socket against a :class:`~mecanum_drive.sim.runner.SimRunner`; :func:`sim_reques
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
-import os
-import selectors
 import socket
-import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from mecanum_drive.errors import MecanumDriveError
-from mecanum_drive.ipc.unix_socket import SocketFileState, socket_file_state
+from mecanum_drive.ipc.packet_server import (
+    BindProblem,
+    Connection,
+    PacketServer,
+    PeerCredentials,
+    SendResult,
+    SocketBindError,
+    bind_packet_socket,
+)
+from mecanum_drive.plain_data import dumps
 from mecanum_drive.sim.scenario import ScenarioEvent, parse_fault_event
 
 log = logging.getLogger(__name__)
@@ -130,37 +135,32 @@ def parse_control_request(packet: bytes) -> ControlRequest:
     return ControlRequest("inject", tuple(events))
 
 
-class SimControlServer:
+class SimControlServer(PacketServer[Connection]):
     """Serves the control socket at ``path`` in a thread of its own, against ``runner``.
 
     ``runner`` is a :class:`~mecanum_drive.sim.runner.SimRunner` (its ``locked()`` gives the
-    robot held still, brought up to now).  The socket file is created with mode 0600 and removed
-    on :meth:`stop`; a stale socket file (nobody listening) is replaced, a live one is an error.
+    robot held still, brought up to now).  The socket is bound at construction, its file with
+    mode 0600, and removed on :meth:`stop` (if it is still ours); a stale socket file (nobody
+    listening) is replaced, a live one or a file that is no socket is an error.  The socket, the
+    thread and the sends are :class:`~mecanum_drive.ipc.packet_server.PacketServer`'s; this
+    class is the protocol.
+
+    :raises MecanumDriveError: the socket cannot be created at ``path`` (named as ``--control``).
     """
 
+    thread_name = "sim-control"
+    connection_log_level = logging.DEBUG  # one connection per sim-inject: not worth a line
+
     def __init__(self, path: str, runner: Any) -> None:
-        self.path = path
+        super().__init__(
+            path, max_clients=MAX_CLIENTS, max_packet_bytes=MAX_REQUEST_BYTES, logger=log
+        )
         self._runner = runner
-        self._stop = threading.Event()
-        self._selector = selectors.DefaultSelector()
-        self._sock = _bind(path)
-        self._selector.register(self._sock, selectors.EVENT_READ, None)
-        self._clients: set[socket.socket] = set()
-        self._thread = threading.Thread(target=self._main, name="sim-control", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
-        for conn in list(self._clients):
-            conn.close()
-        self._selector.close()
-        self._sock.close()
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
+        try:
+            bound = bind_packet_socket(path, mode=0o600, backlog=MAX_CLIENTS)
+        except SocketBindError as exc:
+            raise MecanumDriveError(f"--control {path!r}: {_bind_reason(exc)}") from exc
+        self.listen(bound)
 
     def __enter__(self) -> SimControlServer:
         self.start()
@@ -169,40 +169,15 @@ class SimControlServer:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def _main(self) -> None:
-        while not self._stop.is_set():
-            for key, _ in self._selector.select(timeout=0.2):
-                if key.data is None:
-                    self._accept()
-                else:
-                    self._read(key.fileobj)  # type: ignore[arg-type]
+    def new_connection(self, sock: socket.socket, peer: PeerCredentials) -> Connection:
+        return Connection(sock=sock, fd=sock.fileno(), peer=peer, name=f"pid {peer.pid}")
 
-    def _accept(self) -> None:
-        try:
-            conn, _ = self._sock.accept()
-        except OSError:
-            return
-        if len(self._clients) >= MAX_CLIENTS:
-            _send(conn, ControlRequestError("busy", "too many control clients").reply())
-            conn.close()
-            return
-        conn.setblocking(False)
-        self._clients.add(conn)
-        self._selector.register(conn, selectors.EVENT_READ, "client")
+    def refusal(self) -> bytes:
+        return _encode_reply(ControlRequestError("busy", "too many control clients").reply())
 
-    def _read(self, conn: socket.socket) -> None:
-        try:
-            packet = conn.recv(MAX_REQUEST_BYTES + 1)
-        except BlockingIOError:
-            return
-        except OSError:
-            packet = b""
-        if not packet:
-            self._selector.unregister(conn)
-            self._clients.discard(conn)
-            conn.close()
-            return
-        _send(conn, self.handle(packet))
+    def handle_packet(self, conn: Connection, packet: bytes) -> None:
+        if self.send(conn, _encode_reply(self.handle(packet))) is SendResult.DROPPED:
+            log.warning("sim control: reply to %s dropped (its receive buffer is full)", conn.name)
 
     def handle(self, packet: bytes) -> dict[str, Any]:
         """One request to its reply (a bad one changes nothing)."""
@@ -265,41 +240,16 @@ def sim_request(path: str, request: Mapping[str, Any], timeout_s: float = 5.0) -
         return reply
 
 
-def _send(conn: socket.socket, reply: Mapping[str, Any]) -> None:
-    data = json.dumps(reply, separators=(",", ":")).encode()
+def _encode_reply(reply: Mapping[str, Any]) -> bytes:
+    data = dumps(reply).encode()
     if len(data) > MAX_REPLY_BYTES:
-        data = json.dumps(
+        data = dumps(
             ControlRequestError("too_large", "the reply does not fit one packet").reply()
         ).encode()
-    with contextlib.suppress(OSError):  # a client that left, or a full buffer: its loss
-        conn.send(data)
+    return data
 
 
-def _bind(path: str) -> socket.socket:
-    """A listening SEQPACKET socket at ``path`` (mode 0600), replacing a stale socket file."""
-    try:
-        state = socket_file_state(path)
-    except OSError as exc:
-        raise MecanumDriveError(
-            f"--control {path!r}: cannot probe the existing socket: {exc}"
-        ) from exc
-    if state is SocketFileState.NOT_SOCKET:
-        raise MecanumDriveError(f"--control {path!r}: exists and is not a socket")
-    if state is SocketFileState.LIVE:
-        raise MecanumDriveError(f"--control {path!r}: another simulator listens there")
-    if state is SocketFileState.STALE:
-        os.unlink(path)
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
-    try:
-        old_umask = os.umask(0o177)
-        try:
-            sock.bind(path)
-        finally:
-            os.umask(old_umask)
-        sock.listen(MAX_CLIENTS)
-    except OSError as exc:
-        sock.close()
-        raise MecanumDriveError(
-            f"--control {path!r}: cannot listen: {exc.strerror or exc}"
-        ) from exc
-    return sock
+def _bind_reason(exc: SocketBindError) -> str:
+    if exc.problem is BindProblem.IN_USE:
+        return "another simulator listens there"
+    return exc.reason

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from mecanum_drive.api.protocol import MAX_REQUEST_BYTES, Command, Topic
+from mecanum_drive.api.protocol import MAX_REQUEST_BYTES, Command, Topic, encode, event
 from mecanum_drive.config import DaemonConfig
 from mecanum_drive.daemon.server import MUTE_S, DriveServer, bind_socket
 from mecanum_drive.errors import ConfigError, DriveError, SetpointError
@@ -198,6 +198,39 @@ def test_server_setpoint_error_becomes_out_of_range(harness: Harness) -> None:
     assert reply["error"]["code"] == "out_of_range"
     assert reply["error"]["field"] == "vx"
     assert "limits.vx" in reply["error"]["message"]
+    sock.close()
+
+
+@pytest.mark.parametrize("request_id", [7, "req-7"])
+def test_server_error_replies_after_parsing_echo_the_request_id(
+    harness: Harness, monkeypatch: pytest.MonkeyPatch, request_id: int | str
+) -> None:
+    # Refused by the control core's limits (after the request parsed): the id comes back, as it
+    # does for a request the parser refuses (it was null before issue 13).
+    sock = harness.connect()
+    twist = {"type": "set_twist", "id": request_id, "vy": 0.0, "wz": 0.0}
+    refused = harness.ask(sock, {**twist, "vx": 3.0})
+    assert (refused["id"], refused["error"]["code"]) == (request_id, "out_of_range")
+    parse_refused = harness.ask(sock, {**twist, "vx": "fast"})
+    assert (parse_refused["id"], parse_refused["error"]["code"]) == (request_id, "wrong_type")
+
+    # A bug behind a request (logged with a traceback) answers with its id too.
+    def broken(command: Command) -> dict[str, Any]:
+        raise KeyError(command)
+
+    monkeypatch.setattr(harness.backend, "command", broken)
+    internal = harness.ask(sock, {"type": "arm", "id": request_id})
+    assert (internal["id"], internal["error"]["code"]) == (request_id, "internal")
+    sock.close()
+
+
+def test_server_events_are_the_protocol_envelope(harness: Harness) -> None:
+    sock = harness.connect()
+    harness.ask(sock, {"type": "subscribe", "rate_hz": 10, "topics": ["odometry"]})
+    harness.pump()
+    packet = sock.recv(65536)
+    payload = harness.backend.topic(Topic.ODOMETRY)
+    assert packet == encode(event(Topic.ODOMETRY, 1, payload))
     sock.close()
 
 
