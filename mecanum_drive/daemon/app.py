@@ -288,8 +288,12 @@ class Daemon:
             cfg.can.channel,
             " (simulated firmware)" if self.simulate else "",
         )
-        # 1. The socket first: a bad daemon section must not touch the bus.
-        bound = bind_socket(self.settings.socket_path or cfg.daemon.socket_path, cfg.daemon)
+        # 1. The socket first: a bad daemon section must not touch the bus.  A --socket path
+        # that cannot be used is a usage error, a configured one a configuration error.
+        if self.settings.socket_path is not None:
+            bound = bind_socket(self.settings.socket_path, cfg.daemon, option="--socket")
+        else:
+            bound = bind_socket(cfg.daemon.socket_path, cfg.daemon)
         self._bound = bound
         # 2. The simulated firmware.
         if self.simulate:

@@ -427,7 +427,8 @@ def test_daemon_socket_honours_another_mode(tmp_path: Path) -> None:
         ({"socket_mode": "999"}, (), "daemon.socket_mode"),
         ({"telemetry_hz": 1000.0}, (), "daemon.telemetry_hz"),
         ({"bogus_key": 1}, (), "daemon.bogus_key"),
-        ({}, ("--socket", "/nonexistent-dir/drive.sock"), "daemon.socket_path"),
+        # A --socket path that cannot be used is a usage error (exit 2) since issue 13:
+        # tests/daemon/test_daemon_socket_cli.py.
     ],
 )
 def test_daemon_config_error_exits_78_without_traceback(
