@@ -184,6 +184,13 @@ class DriveServer(PacketServer[_Client]):
         bound, self._unserved = self._unserved, None
         self.listen(bound or bind_socket(self.path, self._cfg))
 
+    def stop(self) -> None:
+        """:meth:`PacketServer.stop`; a socket handed over but never served is closed too."""
+        super().stop()
+        unserved, self._unserved = self._unserved, None
+        if unserved is not None:
+            unserved.close()
+
     # -- statistics ------------------------------------------------------------------------------
 
     def counters(self) -> dict[str, Any]:

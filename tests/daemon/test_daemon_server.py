@@ -136,6 +136,13 @@ def test_server_removes_its_socket_on_stop(tmp_path: Path) -> None:
     assert not (tmp_path / "s").exists()
 
 
+def test_server_stop_closes_a_socket_it_never_served(tmp_path: Path) -> None:
+    bound = bind_socket(str(tmp_path / "s"), _config())
+    DriveServer(FakeBackend(), _config(), bound=bound).stop()
+    assert bound.sock.fileno() == -1
+    assert not (tmp_path / "s").exists()
+
+
 def test_server_replies_and_reaches_the_backend(harness: Harness) -> None:
     sock = harness.connect()
     hello = harness.ask(sock, {"type": "hello", "id": 1, "api_version": 1, "client": "t"})
