@@ -43,9 +43,11 @@ from mecanum_drive.command.drive_state import Request
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.se2 import Pose2D, Twist, wrap_angle
 from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
-from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
+from mecanum_drive.daemon.server import DriveServer, bind_socket
 from mecanum_drive.errors import DriveError
+from mecanum_drive.ipc.packet_server import BoundSocket
 from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
+from mecanum_drive.plain_data import to_plain
 
 if TYPE_CHECKING:
     from mecanum_drive.bus.can_port import CanDriveHardware
@@ -161,7 +163,7 @@ class DaemonBackend:
         data["simulate"] = self._sim is not None
         if self._sim is not None:
             data["truth"] = self._truth(full=False)
-            data["sim"] = dataclasses.asdict(self._sim.stats)
+            data["sim"] = to_plain(self._sim.stats)
         self._health_cache = (now, data)
         return dict(data)
 
@@ -171,13 +173,14 @@ class DaemonBackend:
         sample = self._sim.truth()
         data: dict[str, Any] = {
             "stamp_s": sample.time_s,
-            "pose": {"x": sample.pose.x, "y": sample.pose.y, "theta": sample.pose.theta},
-            "twist": {"vx": sample.twist.vx, "vy": sample.twist.vy, "wz": sample.twist.wz},
+            "pose": sample.pose,
+            "twist": sample.twist,
             "distance_m": sample.distance_m,
         }
         if full:
-            data["wheels"] = {w.wheel.value: w.as_dict() for w in sample.wheels}
-        return data
+            data["wheels"] = {w.wheel: w.as_dict() for w in sample.wheels}
+        plain: dict[str, Any] = to_plain(data)
+        return plain
 
 
 class Daemon:
@@ -285,8 +288,12 @@ class Daemon:
             cfg.can.channel,
             " (simulated firmware)" if self.simulate else "",
         )
-        # 1. The socket first: a bad daemon section must not touch the bus.
-        bound = bind_socket(self.settings.socket_path or cfg.daemon.socket_path, cfg.daemon)
+        # 1. The socket first: a bad daemon section must not touch the bus.  A --socket path
+        # that cannot be used is a usage error, a configured one a configuration error.
+        if self.settings.socket_path is not None:
+            bound = bind_socket(self.settings.socket_path, cfg.daemon, option="--socket")
+        else:
+            bound = bind_socket(cfg.daemon.socket_path, cfg.daemon)
         self._bound = bound
         # 2. The simulated firmware.
         if self.simulate:
@@ -424,10 +431,7 @@ class Daemon:
         """Start-up failed between binding the socket and starting the server."""
         bound, self._bound = self._bound, None
         if bound is not None:
-            bound.sock.close()
-            with contextlib.suppress(OSError):
-                if os.stat(bound.path).st_ino == bound.inode[1]:
-                    os.unlink(bound.path)
+            bound.close()
 
     # -- status ------------------------------------------------------------------------------------
 
