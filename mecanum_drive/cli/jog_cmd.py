@@ -6,25 +6,32 @@ program may own the bus, so ``--direct`` is refused while a daemon answers on th
 ``--direct --simulate`` runs it against the simulated firmware, in this process.
 
 Exit status: 0 after quitting (or SIGTERM/SIGHUP), 130 after SIGINT, 2 on a usage error (no
-terminal, bad option), 1 when the drive cannot be reached, 78 on a configuration error.
+terminal, bad option), 1 when the drive cannot be reached, 78 on a configuration error (the
+shell maps the errors: :mod:`mecanum_drive.cli.shell`).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from mecanum_drive.cli.common import (
+    LONG_RUNNING_LOG_LEVEL,
     add_bus_options,
     add_config_option,
+    given_bus_options,
     load_with_overrides,
     positive_float,
+    refuse_unconfigurable_bus_options,
 )
-from mecanum_drive.cli.shell import EXIT_USAGE
 from mecanum_drive.config import RobotConfig
+from mecanum_drive.errors import UsageError
+
+log = logging.getLogger("mecanum_drive.jog")
 
 _DESCRIPTION = """\
 Drive the robot from the keyboard, in a plain terminal (SSH works).  Keys as in ROS
@@ -46,7 +53,7 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_arguments(parser)
-    parser.set_defaults(handler=_run)
+    parser.set_defaults(handler=_run, default_log_level=LONG_RUNNING_LOG_LEVEL)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -69,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --direct: drive the simulated firmware in this process (no hardware)",
     )
-    add_bus_options(parser)
+    add_bus_options(parser, unconfigurable=False)
     parser.add_argument(
         "--deadman-timeout",
         type=positive_float,
@@ -117,31 +124,28 @@ def socket_path(cfg: RobotConfig, args: argparse.Namespace) -> Path:
     return default_socket_path(cfg)
 
 
-def _usage(message: str) -> int:
-    print(f"mecanum-drive jog: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
-
-
 def _run(args: argparse.Namespace) -> int:
-    bus_given = any(getattr(args, k) is not None for k in ("interface", "channel", "bitrate"))
-    if not args.direct and (bus_given or args.simulate):
-        return _usage(
-            "--interface/--channel/--bitrate/--simulate need --direct (otherwise the daemon "
-            "owns the bus)"
+    needs_direct = given_bus_options(args) + (["--simulate"] if args.simulate else [])
+    if not args.direct and needs_direct:
+        raise UsageError(
+            f"{'/'.join(needs_direct)}: bus options and --simulate need --direct (otherwise "
+            "the daemon owns the bus)"
         )
+    refuse_unconfigurable_bus_options(args, "jog --direct")
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
-        return _usage("the jog is a full-screen program: run it in a terminal")
+        raise UsageError("the jog is a full-screen program: run it in a terminal")
     cfg = _jog_config(load_with_overrides(args), args)
     path = socket_path(cfg, args)
     from mecanum_drive.jog.app import JogApp
     from mecanum_drive.jog.session import DriveSession
+    from mecanum_drive.runtime.log_format import startup_message
 
     session: DriveSession
     if args.direct:
         from mecanum_drive.jog.session import DirectSession, daemon_answers
 
         if daemon_answers(path):
-            return _usage(
+            raise UsageError(
                 f"a daemon answers on {path}: it owns the bus; run the jog without --direct, "
                 "or stop the daemon first"
             )
@@ -150,6 +154,8 @@ def _run(args: argparse.Namespace) -> int:
         from mecanum_drive.jog.session import DaemonSession
 
         session = DaemonSession(path, cfg)
+    # Before the full screen takes the terminal: the line is there again after the jog exits.
+    log.info(startup_message("jog", cfg.robot_name, [session.description]))
     return JogApp(session, cfg).run()
 
 

@@ -1,46 +1,54 @@
 """``mecanum-drive monitor``: the CAN bus decoded live with the DBC, one row per message and node.
 
-Columns: rate (over a sliding window) against the DBC's cycle rate, age of the newest frame,
-frames counted, frame checks (CRC, length, range, alive-counter repeats and skips) and the
-newest decoded signals.  Faults (a board in FAULT or with fault bits, bad frames, counter
-repeats, error frames, an e-stop on the bus) are marked ``!!`` (red when live); warnings (stale,
-counter skips, ids outside the DBC) ``!``.  The monitor only listens, so it can run next to the
-daemon on SocketCAN.
-
-``--once`` listens for ``--duration`` seconds (default 1), prints the table (or ``--json``) and
-exits: status 0 when at least one frame decoded cleanly, 1 when none did (a silent bus or
-nothing but garbage), also 1 with ``--strict`` when any row is marked as a fault.  The live
-view runs until Ctrl-C (status 0) or ``--duration``.
+Columns, marks and exit statuses are its ``--help`` text, ``_DESCRIPTION`` (plain text:
+argparse prints it as written); docs/jog.md has the same with a table.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import signal
+import logging
 import sys
-from collections.abc import Iterator
-from types import FrameType
 from typing import Any
 
 from mecanum_drive.cli.common import (
+    LONG_RUNNING_LOG_LEVEL,
     add_bus_options,
     add_config_option,
     load_with_overrides,
+    open_bus,
     positive_float,
 )
 from mecanum_drive.cli.shell import EXIT_OK, EXIT_RUNTIME_FAULT
+from mecanum_drive.errors import DriveError, UsageError
+
+log = logging.getLogger("mecanum_drive.monitor")
 
 #: ``--once`` listening window when ``--duration`` is not given, s.
 DEFAULT_ONCE_DURATION_S = 1.0
+
+_DESCRIPTION = f"""\
+The CAN bus decoded live with the DBC, one row per message and node.
+
+Columns: rate (over a sliding window) against the DBC's cycle rate, age of the newest frame,
+frames counted, frame checks (CRC, length, range, alive-counter repeats and skips) and the
+newest decoded signals.  Faults (a board in FAULT or with fault bits, bad frames, counter
+repeats, error frames, an e-stop on the bus) are marked !! (red when live); warnings (stale,
+counter skips, ids outside the DBC) !.  The monitor only listens, so it can run next to the
+daemon on SocketCAN.
+
+--once listens for --duration seconds (default {DEFAULT_ONCE_DURATION_S:g}), prints the
+table (or --json) and exits: status 0 when at least one frame decoded cleanly, 1 when none did
+(a silent bus or nothing but garbage), also 1 with --strict when any row is marked as a fault.
+The live view runs until Ctrl-C, SIGTERM or SIGHUP (status 0) or --duration."""
 
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "monitor",
         help="decode the CAN bus live: one row per message and node, faults highlighted",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_config_option(parser)
@@ -70,33 +78,18 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--strict", action="store_true", help="with --once: exit 1 when any row shows a fault"
     )
-    parser.set_defaults(handler=_run)
-
-
-@contextlib.contextmanager
-def _stop_on_signals(stop: Any) -> Iterator[None]:
-    """SIGINT and SIGTERM end the monitor cleanly; the previous handlers come back after."""
-
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+    parser.set_defaults(handler=_run, default_log_level=LONG_RUNNING_LOG_LEVEL)
 
 
 def _run(args: argparse.Namespace) -> int:
     if (args.json or args.strict) and not args.once:
-        print("mecanum-drive monitor: error: --json and --strict need --once", file=sys.stderr)
-        return 2
+        raise UsageError("--json and --strict need --once")
     from firmware_proto.codec import default_codec
-    from mecanum_drive.bus.can_port import open_bus
     from mecanum_drive.monitor.listener import Listener, run_live, snapshot
     from mecanum_drive.monitor.render import render_plain
     from mecanum_drive.monitor.table import DEFAULT_WINDOW_S, BusTable, Severity
+    from mecanum_drive.runtime.log_format import startup_message
+    from mecanum_drive.runtime.signals import ExitRequest
 
     cfg = load_with_overrides(args)
     source = f"{cfg.can.interface}:{cfg.can.channel}"
@@ -105,10 +98,21 @@ def _run(args: argparse.Namespace) -> int:
         duration = DEFAULT_ONCE_DURATION_S
     window = args.window or (duration if args.once else DEFAULT_WINDOW_S)
     table = BusTable(default_codec(), window_s=window)
-    bus = open_bus(cfg.can)
+    bus = open_bus(cfg, args)
+    log.info(
+        startup_message(
+            "monitor",
+            cfg.robot_name,
+            [
+                f"bus {source}",
+                "listening only",
+                f"once for {duration:g} s" if args.once else "live",
+            ],
+        )
+    )
     try:
-        listener = Listener(bus, table)
-        with _stop_on_signals(listener.stop):
+        with ExitRequest().capture() as stop:
+            listener = Listener(bus, table, stop=stop)
             if not args.once:
                 run_live(
                     listener,
@@ -128,11 +132,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         print("\n".join(render_plain(head, rows)))
     if table.decoded_frames == 0:
-        print(
-            f"mecanum-drive monitor: no frame decoded on {source} in {duration:g} s",
-            file=sys.stderr,
-        )
-        return EXIT_RUNTIME_FAULT
+        raise DriveError(f"no frame decoded on {source} in {duration:g} s")
     if args.strict and any(r.severity is Severity.FAULT for r in rows):
         return EXIT_RUNTIME_FAULT
     return EXIT_OK

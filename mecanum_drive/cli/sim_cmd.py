@@ -1,12 +1,13 @@
 """``mecanum-drive sim``: four simulated wheel boards on a CAN bus, with ground truth.
 
-Runs until ``--duration`` has passed or SIGINT/SIGTERM arrives, then stops the boards' thread and
-closes the bus.  ``--truth-log FILE`` writes the ground truth as JSON lines (docs/sim.md), one per
-``1 / --truth-rate`` seconds; ``--scenario FILE`` injects the faults of a scenario timeline;
-``--control SOCKET`` takes faults while it runs (:mod:`mecanum_drive.sim.control`, and
-``mecanum-drive sim-inject``); ``--tick-hz`` sets the boards' thread's tick (default 1 kHz).
-Exit status: 0 after ``--duration`` or SIGTERM, 130 after SIGINT, 1 on a bus or runtime fault,
-78 on a configuration or scenario error.
+Runs until ``--duration`` has passed or SIGINT/SIGTERM/SIGHUP arrives, then stops the boards'
+thread and closes the bus.  ``--truth-log FILE`` writes the ground truth as JSON lines
+(docs/sim.md), one per ``1 / --truth-rate`` seconds; ``--scenario FILE`` injects the faults of a
+scenario timeline; ``--control SOCKET`` takes faults while it runs
+(:mod:`mecanum_drive.sim.control`, and ``mecanum-drive sim-inject``); ``--tick-hz`` sets the
+boards' thread's tick (default 1 kHz).
+Exit status: 0 after ``--duration``, SIGTERM or SIGHUP, 130 after SIGINT, 1 on a bus or runtime
+fault, 78 on a configuration or scenario error, 2 on a bad argument.
 """
 
 from __future__ import annotations
@@ -18,21 +19,25 @@ import logging
 import os
 import signal
 import time
-from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from mecanum_drive.cli.common import (
+    LONG_RUNNING_LOG_LEVEL,
     add_bus_options,
     add_config_option,
     finite_float,
     load_with_overrides,
+    open_bus,
     positive_float,
 )
 from mecanum_drive.cli.shell import EXIT_INTERRUPTED, EXIT_OK
 from mecanum_drive.config import MAX_SOCKET_PATH_BYTES
 from mecanum_drive.errors import ConfigError, ConfigIssue
+
+if TYPE_CHECKING:
+    from mecanum_drive.runtime.signals import ExitRequest
+    from mecanum_drive.sim.runner import SimRunner
 
 log = logging.getLogger("mecanum_drive.sim")
 
@@ -102,29 +107,10 @@ def register(subparsers: Any) -> None:
         "--duration",
         type=positive_float,
         metavar="S",
-        help="stop after S seconds (default: run until SIGINT/SIGTERM)",
+        help="stop after S seconds (default: run until SIGINT/SIGTERM/SIGHUP)",
     )
     parser.add_argument("--seed", type=int, help="random seed (overrides sim.seed)")
-    parser.set_defaults(handler=_run)
-
-
-@contextlib.contextmanager
-def _stop_on_signals(received: list[int]) -> Iterator[None]:
-    """SIGINT and SIGTERM are appended to ``received``; the previous handlers come back after.
-
-    The handler takes no lock (``threading.Event.set`` would: a handler that runs while the main
-    thread holds the same lock inside ``Event.wait`` deadlocks), it only appends to a list.
-    """
-
-    def handler(signum: int, _frame: FrameType | None) -> None:
-        received.append(signum)
-
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+    parser.set_defaults(handler=_run, default_log_level=LONG_RUNNING_LOG_LEVEL)
 
 
 def _open_log(path: Path | None) -> contextlib.AbstractContextManager[IO[str] | None]:
@@ -140,6 +126,8 @@ def _open_log(path: Path | None) -> contextlib.AbstractContextManager[IO[str] | 
 
 
 def _run(args: argparse.Namespace) -> int:
+    from mecanum_drive.runtime.log_format import startup_message
+    from mecanum_drive.runtime.signals import ExitRequest
     from mecanum_drive.sim.control import SimControlServer
     from mecanum_drive.sim.robot import SimulatedRobot
     from mecanum_drive.sim.runner import SimRunner
@@ -151,38 +139,25 @@ def _run(args: argparse.Namespace) -> int:
     if scenario is not None:
         robot.load_scenario(scenario)
         log.info("scenario %r: %d events", scenario.name, len(scenario.events))
-    bus_kwargs: dict[str, Any] = {}
-    if cfg.can.interface not in ("socketcan", "virtual"):
-        bus_kwargs["bitrate"] = cfg.can.bitrate
-    signals: list[int] = []
     with (
         _open_log(args.truth_log) as truth_file,
-        _stop_on_signals(signals),
-        SimRunner.open(
-            robot,
-            interface=cfg.can.interface,
-            channel=cfg.can.channel,
-            tick_hz=args.tick_hz,
-            **bus_kwargs,
-        ) as runner,
+        ExitRequest().capture() as stop,
+        SimRunner(robot, open_bus(cfg, args), owns_bus=True, tick_hz=args.tick_hz) as runner,
         (
             SimControlServer(args.control, runner)
             if args.control is not None
             else contextlib.nullcontext()
         ),
     ):
-        log.info(
-            "simulating %d boards on %s:%s (feedback every %g s, status every %g s, tick %g Hz)",
-            len(cfg.wheels.items()),
-            cfg.can.interface,
-            cfg.can.channel,
-            cfg.firmware.feedback_period_s,
-            cfg.firmware.status_period_s,
-            args.tick_hz,
-        )
+        where = [
+            f"simulating {len(cfg.wheels.items())} boards on {cfg.can.interface}:"
+            f"{cfg.can.channel} (feedback every {cfg.firmware.feedback_period_s:g} s, status "
+            f"every {cfg.firmware.status_period_s:g} s, tick {args.tick_hz:g} Hz)"
+        ]
         if args.control is not None:
-            log.info("control socket at %s (mecanum-drive sim-inject)", args.control)
-        _supervise(runner, signals, truth_file, args.truth_rate, args.duration)
+            where.append(f"control socket {args.control} (mecanum-drive sim-inject)")
+        log.info(startup_message("sim", cfg.robot_name, where))
+        _supervise(runner, stop, truth_file, args.truth_rate, args.duration)
     stats = runner.stats
     log.info(
         "stopped: %d frames sent, %d received, %d send errors, %d overruns, %d faults injected",
@@ -193,14 +168,14 @@ def _run(args: argparse.Namespace) -> int:
         sum(1 for r in robot.fault_log if r.event == "start"),
     )
     runner.check()
-    if signal.SIGINT in signals:
+    if stop.first_signal == signal.SIGINT:
         return EXIT_INTERRUPTED
     return EXIT_OK
 
 
 def _supervise(
-    runner: Any,
-    stop: list[int],
+    runner: SimRunner,
+    stop: ExitRequest,
     truth_file: IO[str] | None,
     truth_rate_hz: float,
     duration_s: float | None,
@@ -211,7 +186,7 @@ def _supervise(
     end = start + duration_s if duration_s is not None else float("inf")
     next_sample = start
     next_progress = start + _PROGRESS_EVERY_S
-    while not stop:  # a signal arrived: see _stop_on_signals
+    while not stop.is_set():  # a signal arrived (or the duration passed, below)
         now = time.monotonic()
         if now >= end:
             break
@@ -241,4 +216,4 @@ def _supervise(
                 pose.theta,
             )
         wake = min(next_sample if truth_file is not None else now + 0.1, end, next_progress)
-        time.sleep(max(0.0, wake - time.monotonic()))
+        stop.wait(wake - time.monotonic())

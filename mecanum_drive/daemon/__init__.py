@@ -4,7 +4,6 @@
 * :mod:`~mecanum_drive.daemon.server`: the Unix domain socket server (its own thread).
 * :mod:`~mecanum_drive.odometry.feed`: the odometry, fed from the control loop's cycles.
 * :mod:`~mecanum_drive.daemon.notify`: systemd ``sd_notify`` without libsystemd.
-* :mod:`~mecanum_drive.daemon.log_format`: structured (logfmt / JSON) log lines on stderr.
 * :mod:`~mecanum_drive.daemon.app`: the lifecycle (config -> bus -> hardware -> loop ->
   odometry -> server; signals), uvicorn-style ``startup`` / ``main_loop`` / ``shutdown``.
 

@@ -14,9 +14,10 @@ Start-up order (each step needs the one before; each is undone in reverse by ``s
 
 The main thread then supervises: it pets the systemd watchdog at half ``WATCHDOG_USEC`` only
 while control cycles advance, sends ``STATUS=`` periodically, and turns a dead server or
-simulator thread, or a control loop that stopped cycling, into a runtime fault.  SIGTERM and
-SIGINT end the main loop; shutdown always runs: ``STOPPING=1``, the server closes, the loop's
-safe shutdown (zero commands, DISARM, bus closed), the recorder flushes, the simulator stops.
+simulator thread, or a control loop that stopped cycling, into a runtime fault.  SIGTERM, SIGINT
+and SIGHUP (:mod:`mecanum_drive.runtime.signals`) end the main loop; shutdown always runs:
+``STOPPING=1``, the server closes, the loop's safe shutdown (zero commands, DISARM, bus
+closed), the recorder flushes, the simulator stops.
 """
 
 from __future__ import annotations
@@ -25,16 +26,11 @@ import contextlib
 import dataclasses
 import logging
 import os
-import select
-import signal
 import sys
-import threading
 import time
 import uuid
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from mecanum_drive import __version__
@@ -46,6 +42,8 @@ from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
 from mecanum_drive.daemon.server import BoundSocket, DriveServer, bind_socket
 from mecanum_drive.errors import DriveError
 from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
+from mecanum_drive.runtime.log_format import startup_message
+from mecanum_drive.runtime.signals import STOP_SIGNALS, ExitRequest, signal_name
 
 if TYPE_CHECKING:
     from mecanum_drive.bus.can_port import CanDriveHardware
@@ -68,7 +66,8 @@ LOOP_START_TIMEOUT_S = 5.0
 LOOP_STALL_S = 2.0
 #: Longest sleep of the supervising main loop, s.
 SUPERVISE_PERIOD_S = 0.1
-HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: SIGHUP too: the terminal that ran ``run`` closed; its default action would skip the shutdown.
+HANDLED_SIGNALS = STOP_SIGNALS
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,11 +198,8 @@ class Daemon:
         self.cfg = cfg
         self.settings = settings
         self.notifier = notifier if notifier is not None else SystemdNotifier()
-        # A plain flag and a self-pipe, never a lock: a signal handler that takes a lock the
-        # interrupted main thread holds (threading.Event.set inside Event.wait) deadlocks.
-        self._exit_requested = False
-        self._wake_r, self._wake_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
-        self.signals_received: list[int] = []
+        # A plain flag and a self-pipe, never a lock (see runtime/signals.py).
+        self._exit = ExitRequest(HANDLED_SIGNALS)
         self.sim: SimRunner | None = None
         self.recorder: TrafficRecorder | None = None
         self.hardware: CanDriveHardware | None = None
@@ -224,8 +220,10 @@ class Daemon:
         with self.capture_signals():
             try:
                 self.startup()
-                if not self._exit_requested:
+                if not self.should_exit:
                     self.main_loop()
+                # Here, not at the end of main_loop: a signal during start-up skips the loop.
+                self._log_exit_request()
             finally:
                 self.shutdown()
         return 0
@@ -233,40 +231,34 @@ class Daemon:
     @property
     def should_exit(self) -> bool:
         """True once a signal (or :meth:`request_exit`) asked the daemon to stop."""
-        return self._exit_requested
+        return self._exit.is_set()
+
+    @property
+    def signals_received(self) -> list[int]:
+        """The signals received so far, in order."""
+        return self._exit.received
 
     def _wait_for_exit(self, timeout_s: float) -> bool:
         """Sleep up to ``timeout_s``, woken early by :meth:`request_exit`; True: exit now."""
-        if not self._exit_requested:
-            select.select([self._wake_r], [], [], timeout_s)
-            with contextlib.suppress(OSError):
-                os.read(self._wake_r, 64)
-        return self._exit_requested
+        return self._exit.wait(timeout_s)
 
     def request_exit(self) -> None:
-        """Ask the main loop to stop (async-signal-safe: no lock, one ``write``)."""
-        self._exit_requested = True
-        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
-            os.write(self._wake_w, b"\0")
+        """Ask the main loop to stop (async-signal-safe: no lock, one ``write``; any thread)."""
+        self._exit.set()
 
-    @contextlib.contextmanager
-    def capture_signals(self) -> Iterator[None]:
-        """SIGINT/SIGTERM set :attr:`should_exit`; the previous handlers come back afterwards."""
-        if threading.current_thread() is not threading.main_thread():
-            yield  # signals can only be handled in the main thread
-            return
-        original = {sig: signal.signal(sig, self.handle_exit) for sig in HANDLED_SIGNALS}
-        try:
-            yield
-        finally:
-            for sig, handler in original.items():
-                signal.signal(sig, handler)
+    def capture_signals(self) -> contextlib.AbstractContextManager[ExitRequest]:
+        """SIGINT/SIGTERM/SIGHUP set :attr:`should_exit` inside the ``with`` block (main thread
+        only); the previous handlers come back afterwards."""
+        return self._exit.capture()
 
-    def handle_exit(self, signum: int, frame: FrameType | None) -> None:
-        """Signal handler: ask the main loop to stop (safe shutdown follows)."""
-        del frame
-        self.signals_received.append(signum)
-        self.request_exit()
+    def _log_exit_request(self) -> None:
+        received = self.signals_received
+        log.info(
+            "%s: shutting down",
+            f"signal {', '.join(signal_name(s) for s in received)} received"
+            if received
+            else "exit requested",
+        )
 
     def startup(self) -> None:
         """Bring everything up, in the order of the module docstring."""
@@ -277,13 +269,17 @@ class Daemon:
         cfg = self.cfg
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        # The startup line: what runs and where, at the default level (info).
         log.info(
-            "starting mecanum-drive %s: robot %r, bus %s:%s%s",
-            __version__,
-            cfg.robot_name,
-            cfg.can.interface,
-            cfg.can.channel,
-            " (simulated firmware)" if self.simulate else "",
+            startup_message(
+                "run",
+                cfg.robot_name,
+                [
+                    f"bus {cfg.can.interface}:{cfg.can.channel}",
+                    f"socket {self.settings.socket_path or cfg.daemon.socket_path}",
+                    "simulated firmware" if self.simulate else "hardware",
+                ],
+            )
         )
         # 1. The socket first: a bad daemon section must not touch the bus.
         bound = bind_socket(self.settings.socket_path or cfg.daemon.socket_path, cfg.daemon)
@@ -385,10 +381,6 @@ class Daemon:
             if now >= next_status:
                 notifier.status(self._status_text())
                 next_status = now + status_every_s
-        log.info(
-            "signal %s received: shutting down",
-            ", ".join(_signal_name(s) for s in self.signals_received),
-        )
 
     def shutdown(self) -> None:
         """Undo the start-up in reverse; safe after a partial start-up.  Never raises."""
@@ -412,9 +404,7 @@ class Daemon:
             except Exception:
                 log.exception("shutdown: stopping the %s failed", name)
         self.notifier.close()
-        for fd in (self._wake_r, self._wake_w):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        self._exit.close()
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
@@ -440,10 +430,3 @@ class Daemon:
             f"{health.state.value}: {health.reason}; {health.loop.cycles} cycles, "
             f"{health.loop.missed_cycles} missed; {clients} client{'s' if clients != 1 else ''}"
         )
-
-
-def _signal_name(signum: int) -> str:
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return str(signum)

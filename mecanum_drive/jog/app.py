@@ -6,7 +6,9 @@ commands; :class:`~mecanum_drive.jog.poller.StatusPoller` fetches the status.  T
 raw mode: Ctrl-C arrives as a key (quit now), Ctrl-Z cannot suspend the jog while the robot
 moves.  SIGHUP (the terminal or the SSH link closed), SIGTERM and SIGINT end the jog the same
 way as quitting: the sender stops, zero is sent, the drive is disarmed (``jog.disarm_on_exit``),
-the session is closed.
+the session is closed.  The quit request is :class:`~mecanum_drive.runtime.signals.ExitRequest`,
+which a signal handler may set (a ``threading.Event`` takes a lock: a signal arriving while the
+UI thread is inside ``Event.set`` would deadlock the handler against it).
 """
 
 from __future__ import annotations
@@ -18,8 +20,7 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
-from types import FrameType
+from collections.abc import Callable
 from typing import Any
 
 from mecanum_drive.config import RobotConfig
@@ -38,6 +39,7 @@ from mecanum_drive.jog.poller import StatusPoller
 from mecanum_drive.jog.screen import LinkView, Style, lookup, render
 from mecanum_drive.jog.sender import CommandSender
 from mecanum_drive.jog.session import DriveSession
+from mecanum_drive.runtime.signals import STOP_SIGNALS, ExitRequest
 
 log = logging.getLogger(__name__)
 
@@ -105,8 +107,7 @@ class JogApp:
         self._sender = CommandSender(session, self._twist_source, jog.send_hz, clock=clock)
         self._poller = StatusPoller(session, jog.status_hz, clock=clock)
         self._draw_period_s = 1.0 / jog.status_hz
-        self._quit = threading.Event()
-        self._signal: int | None = None
+        self._quit = ExitRequest(STOP_SIGNALS)
         self._prompt: Prompt | None = None
         self._show_help = True
         self._colors: dict[Style, int] = {}
@@ -119,9 +120,7 @@ class JogApp:
 
     def request_quit(self, signum: int | None = None) -> None:
         """End the jog (from a signal handler or any thread)."""
-        if signum is not None and self._signal is None:
-            self._signal = signum
-        self._quit.set()
+        self._quit.set(signum)
 
     # -- keys ------------------------------------------------------------------------------------
 
@@ -257,19 +256,6 @@ class JogApp:
 
     # -- lifecycle -------------------------------------------------------------------------------
 
-    @contextlib.contextmanager
-    def _signals(self) -> Iterator[None]:
-        def handler(signum: int, _frame: FrameType | None) -> None:
-            self.request_quit(signum)
-
-        signals = (signal.SIGHUP, signal.SIGTERM, signal.SIGINT)
-        previous = {sig: signal.signal(sig, handler) for sig in signals}
-        try:
-            yield
-        finally:
-            for sig, old in previous.items():
-                signal.signal(sig, old)
-
     def shutdown(self) -> None:
         """Stop the robot and release the drive: stop the threads, send zero, disarm, close."""
         with self._lock:
@@ -286,7 +272,7 @@ class JogApp:
     def run(self) -> int:
         """Run until quit or a signal; always stop the robot first.  Return the exit status:
         0, or 130 after SIGINT."""
-        with self._signals():
+        with self._quit.capture():
             try:
                 self._sender.start()
                 self._poller.start()
@@ -297,4 +283,4 @@ class JogApp:
                         raise
             finally:
                 self.shutdown()
-        return 130 if self._signal == signal.SIGINT else 0
+        return 130 if self._quit.first_signal == signal.SIGINT else 0

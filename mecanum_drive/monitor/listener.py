@@ -12,7 +12,7 @@ import shutil
 import threading
 import time
 from collections.abc import Callable
-from typing import TextIO
+from typing import Protocol, TextIO
 
 import can
 
@@ -27,10 +27,19 @@ _MAX_STAMP_AHEAD_S = 0.05
 _RECV_SLICE_S = 0.05
 
 
+class StopFlag(Protocol):
+    """What the listener polls to stop: a :class:`threading.Event`, or the signal helper's
+    :class:`~mecanum_drive.runtime.signals.ExitRequest`."""
+
+    def is_set(self) -> bool: ...
+
+
 class Listener:
     """Reads frames from ``bus`` into ``table``.
 
     :param clock: monotonic seconds; :param wall: epoch seconds (python-can's time base).
+    :param stop: polled at least every 50 ms; the listener stops once it is set (default: a
+        new :class:`threading.Event`).
     """
 
     def __init__(
@@ -40,13 +49,14 @@ class Listener:
         *,
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
+        stop: StopFlag | None = None,
     ) -> None:
         self._bus = bus
         self._table = table
         self._clock = clock
         self._offset_s = clock() - wall()
         self.start_s = clock()
-        self.stop = threading.Event()
+        self.stop: StopFlag = stop if stop is not None else threading.Event()
 
     def now(self) -> float:
         """The listener's monotonic time, s."""

@@ -494,3 +494,22 @@ def test_daemon_survives_a_burst_of_signals_and_exits_0(tmp_path: Path) -> None:
         pytest.fail(f"daemon hung after a burst of signals:\n{d.log()}")
     assert status == 0, d.log()
     assert "shutdown complete" in d.log()
+
+
+def test_daemon_sighup_shuts_down_safely_and_removes_the_socket(tmp_path: Path) -> None:
+    # SIGHUP: the terminal that started the daemon closed (an SSH link dropped).  Its default
+    # action killed the daemon without the safe shutdown and left the socket file behind.
+    record = tmp_path / "run.log"
+    d = _start(tmp_path, "--record", str(record))
+    d.proc.send_signal(signal.SIGHUP)
+    try:
+        status = d.proc.wait(STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        status = d.terminate()
+        pytest.fail(f"daemon ignored SIGHUP for {STOP_TIMEOUT_S:g} s:\n{d.log()}")
+    assert status == 0, d.log()
+    assert not d.socket_path.exists()
+    assert "signal SIGHUP received: shutting down" in d.log()
+    last = _decode_tx(record)[-1]
+    assert isinstance(last, BoardControl)
+    assert last.action is BoardAction.DISARM

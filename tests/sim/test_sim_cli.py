@@ -65,7 +65,9 @@ def test_sim_cli_runs_for_its_duration_and_writes_the_truth_log(tmp_path: Path) 
     assert "stopped:" in result.stderr
 
 
-@pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 0), (signal.SIGINT, 130)])
+@pytest.mark.parametrize(
+    ("sig", "status"), [(signal.SIGTERM, 0), (signal.SIGINT, 130), (signal.SIGHUP, 0)]
+)
 def test_sim_cli_stops_cleanly_on_signals(tmp_path: Path, sig: signal.Signals, status: int) -> None:
     log = tmp_path / "truth.jsonl"
     proc = subprocess.Popen(
@@ -122,6 +124,8 @@ def test_sim_cli_rejects_a_non_positive_duration() -> None:
 
 
 def test_sim_cli_bus_error_exits_1() -> None:
+    # An interface python-can knows (an unknown one is refused at parse time, exit 2: the
+    # bus options are python-can's can.cli ones) on a channel that does not exist.
     command = [
         sys.executable,
         "-m",
@@ -130,12 +134,13 @@ def test_sim_cli_bus_error_exits_1() -> None:
         "--config",
         str(CONFIG),
         "--interface",
-        "nosuchinterface",
+        "socketcan",
         "--channel",
-        "x",
+        "nosuchcan0",
         "--duration",
         "0.1",
     ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
     assert result.returncode == 1, result.stderr
-    assert "cannot open CAN bus nosuchinterface:x" in result.stderr
+    assert "cannot open CAN bus socketcan:nosuchcan0" in result.stderr
+    assert "Traceback" not in result.stderr
