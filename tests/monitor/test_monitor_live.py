@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import io
+import signal
+import subprocess
+import sys
 import time
 import uuid
 
@@ -82,3 +85,40 @@ def test_monitor_reads_the_simulated_firmware(robot_config: RobotConfig) -> None
         assert row.signals["state"] == "IDLE"  # nobody armed them
         assert row.checks() == "ok"
         assert row.severity is not Severity.FAULT
+
+
+def test_monitor_once_logs_its_startup_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from mecanum_drive import __version__
+    from mecanum_drive.cli.shell import main
+
+    channel = f"monitor-start-{uuid.uuid4().hex[:8]}"
+    assert main(["monitor", "-i", "virtual", "-c", channel, "--once", "--duration", "0.1"]) == 1
+    err = capsys.readouterr().err
+    # At the default level (info for the long-running commands), before the table.
+    assert (
+        f"mecanum-drive {__version__} monitor: robot 'mecanum-demo', bus virtual:{channel}, "
+        "listening only, once for 0.1 s" in err
+    )
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_monitor_live_stops_cleanly_on_signals(sig: signal.Signals) -> None:
+    channel = f"monitor-sig-{uuid.uuid4().hex[:8]}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mecanum_drive", "monitor", "-i", "virtual", "-c", channel],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        # Without a terminal the live view prints a plain table per refresh: it is running.
+        assert proc.stdout.readline().startswith(f"bus virtual:{channel}")
+        proc.send_signal(sig)
+        _, stderr = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    assert "Traceback" not in stderr

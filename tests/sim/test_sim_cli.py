@@ -144,3 +144,28 @@ def test_sim_cli_bus_error_exits_1() -> None:
     assert result.returncode == 1, result.stderr
     assert "cannot open CAN bus socketcan:nosuchcan0" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_sim_cli_says_what_runs_where_at_the_default_level() -> None:
+    from mecanum_drive import __version__
+
+    command = [
+        sys.executable,
+        "-m",
+        "mecanum_drive",
+        "sim",
+        "--config",
+        str(CONFIG),
+        "-i",
+        "virtual",
+        "-c",
+        "cli-start",
+        "--duration",
+        "0.2",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
+    assert result.returncode == 0, result.stderr
+    assert (
+        f"mecanum-drive {__version__} sim: robot 'mecanum-demo', simulating 4 boards on "
+        "virtual:cli-start" in result.stderr
+    )
