@@ -18,13 +18,13 @@ SCENARIO = REPO / "config" / "scenarios" / "wheel_slip.yaml"
 pytestmark = pytest.mark.integration
 
 
-def sim_command(*args: str) -> list[str]:
+def sim_command(*args: str, log_level: str | None = "info") -> list[str]:
+    """``sim`` on the virtual channel cli-test (``args`` may name another bus: the last wins)."""
     return [
         sys.executable,
         "-m",
         "mecanum_drive",
-        "--log-level",
-        "info",
+        *(["--log-level", log_level] if log_level else []),
         "sim",
         "--config",
         str(CONFIG),
@@ -126,20 +126,9 @@ def test_sim_cli_rejects_a_non_positive_duration() -> None:
 def test_sim_cli_bus_error_exits_1() -> None:
     # An interface python-can knows (an unknown one is refused at parse time, exit 2: the
     # bus options are python-can's can.cli ones) on a channel that does not exist.
-    command = [
-        sys.executable,
-        "-m",
-        "mecanum_drive",
-        "sim",
-        "--config",
-        str(CONFIG),
-        "--interface",
-        "socketcan",
-        "--channel",
-        "nosuchcan0",
-        "--duration",
-        "0.1",
-    ]
+    command = sim_command(
+        "--interface", "socketcan", "--channel", "nosuchcan0", "--duration", "0.1", log_level=None
+    )
     result = subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
     assert result.returncode == 1, result.stderr
     assert "cannot open CAN bus socketcan:nosuchcan0" in result.stderr
@@ -149,20 +138,7 @@ def test_sim_cli_bus_error_exits_1() -> None:
 def test_sim_cli_says_what_runs_where_at_the_default_level() -> None:
     from mecanum_drive import __version__
 
-    command = [
-        sys.executable,
-        "-m",
-        "mecanum_drive",
-        "sim",
-        "--config",
-        str(CONFIG),
-        "-i",
-        "virtual",
-        "-c",
-        "cli-start",
-        "--duration",
-        "0.2",
-    ]
+    command = sim_command("-c", "cli-start", "--duration", "0.2", log_level=None)
     result = subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
     assert result.returncode == 0, result.stderr
     assert (
