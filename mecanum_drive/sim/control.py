@@ -32,13 +32,14 @@ import os
 import selectors
 import socket
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from mecanum_drive.errors import MecanumDriveError
+from mecanum_drive.errors import ConfigIssue, MecanumDriveError
 from mecanum_drive.ipc.unix_socket import SocketFileState, socket_file_state
-from mecanum_drive.sim.scenario import ScenarioEvent, parse_fault_event
+from mecanum_drive.schema import parse
+from mecanum_drive.sim.scenario import DelayedEventKeys, ScenarioEvent, parse_fault_event
 
 log = logging.getLogger(__name__)
 
@@ -83,8 +84,15 @@ class ControlRequestError(MecanumDriveError):
         }
 
 
+@dataclass(frozen=True, slots=True)
+class _OpKeys:
+    """The key every control request has; ``inject`` adds an event's keys."""
+
+    op: Op
+
+
 def parse_control_request(packet: bytes) -> ControlRequest:
-    """Validate one packet.
+    """Validate one packet (the keys by :mod:`mecanum_drive.schema`, as in a scenario file).
 
     :raises ControlRequestError: naming every bad key.
     """
@@ -100,34 +108,25 @@ def parse_control_request(packet: bytes) -> ControlRequest:
         raise ControlRequestError(
             "bad_request", f"expected a JSON object, got {type(data).__name__}"
         )
-    op = data.get("op")
-    if op not in OPS:
+    # Only inject takes more than the op: for it the event's keys are read below.
+    head = parse(_OpKeys, data, strict=data.get("op") != "inject")
+    _refuse(head.issues)
+    assert head.value is not None  # no issue, so a value
+    if head.value.op != "inject":
+        return ControlRequest(head.value.op)
+    events, issues = parse_fault_event(data, keys=DelayedEventKeys, shared=("op",))
+    _refuse(issues)
+    return ControlRequest("inject", events)
+
+
+def _refuse(issues: Sequence[ConfigIssue]) -> None:
+    """:raises ControlRequestError: the issues, each with its key (none: nothing to refuse)."""
+    if issues:
         raise ControlRequestError(
             "bad_request",
-            f"unknown op {op!r}",
-            [("op", f"got {op!r}, expected one of {', '.join(OPS)}")],
+            "; ".join(str(issue) for issue in issues),
+            [(issue.path, issue.message) for issue in issues],
         )
-    if op != "inject":
-        extra = sorted(str(k) for k in data if k != "op")
-        if extra:
-            raise ControlRequestError(
-                "bad_request",
-                f"op {op!r} takes no other keys",
-                [(k, f"unknown key for op {op!r}") for k in extra],
-            )
-        return ControlRequest(op)
-    issues: list[tuple[str, str]] = []
-    events = parse_fault_event(
-        data,
-        "",
-        lambda key, message: issues.append((key, message)),
-        time_key="after_s",
-        time_default=0.0,
-        extra_keys=("op",),
-    )
-    if issues:
-        raise ControlRequestError("bad_request", "; ".join(f"{k}: {m}" for k, m in issues), issues)
-    return ControlRequest("inject", tuple(events))
 
 
 class SimControlServer:

@@ -12,25 +12,24 @@ Format (docs/sim.md, "Scenario files")::
       - {at_s: 2.0, fault: reboot, wheel: rear_right, downtime_s: 0.2}
 
 Every problem is reported together in one :class:`~mecanum_drive.errors.ConfigError`, each with
-its key path (``events[1].ground_fraction``), the bad value and what was expected, as for the
-robot configuration.
+its key path (``events[1].ground_fraction``), the bad value and what was expected: the events are
+read by the same layer as the robot configuration (:mod:`mecanum_drive.schema`), the fault
+classes of :mod:`mecanum_drive.sim.faults` being their schema.  The simulator's control socket
+reads its ``inject`` requests with :func:`parse_fault_event` too (``after_s`` for ``at_s``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import math
-import types
-import typing
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-from mecanum_drive.config import Bounds, load_yaml_text
+from mecanum_drive.config import load_yaml_file
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import ConfigError, ConfigIssue
+from mecanum_drive.schema import bounded, parse, spec
 from mecanum_drive.sim.faults import FAULT_TYPES, Fault
 
 
@@ -51,8 +50,49 @@ class Scenario:
     description: str = ""
 
 
-_TOP_KEYS = ("name", "description", "events")
-_NO_VALUE = object()
+@dataclass(frozen=True, slots=True)
+class _ScenarioKeys:
+    """The top level of a scenario file (each event is read by :func:`parse_fault_event`)."""
+
+    events: tuple[object, ...]
+    name: str = "scenario"
+    description: str = spec("", blank_ok=True)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EventKeys:
+    """The keys of an event besides its fault's own fields (those of a :data:`FAULT_TYPES`
+    class, ``wheel`` excepted: ``all`` makes one event per wheel)."""
+
+    fault: str = spec(choices=FAULT_TYPES)
+    wheel: Wheel | Literal["all"]
+
+    @property
+    def delay_s(self) -> float:
+        """When the fault applies, s (from the start of the simulation, or from now)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScheduledEventKeys(EventKeys):
+    """A scenario file's event: ``at_s`` seconds after the simulation starts."""
+
+    at_s: float = bounded(ge=0.0)
+
+    @property
+    def delay_s(self) -> float:
+        return self.at_s
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DelayedEventKeys(EventKeys):
+    """A control request's event: ``after_s`` seconds from now (default: at once)."""
+
+    after_s: float = bounded(0.0, ge=0.0)
+
+    @property
+    def delay_s(self) -> float:
+        return self.after_s
 
 
 def parse_scenario(data: object, source: str = "scenario") -> Scenario:
@@ -60,209 +100,62 @@ def parse_scenario(data: object, source: str = "scenario") -> Scenario:
 
     :raises ConfigError: listing every problem found.
     """
-    issues: list[ConfigIssue] = []
-
-    def fail(path: str, message: str) -> None:
-        issues.append(ConfigIssue(path, message))
-
-    if not isinstance(data, Mapping):
-        raise ConfigError(
-            [ConfigIssue("<top>", f"got {_describe(data)}, expected a mapping")], source
-        )
-    _unknown_keys(data, _TOP_KEYS, "", fail)
-    name = data.get("name", "scenario")
-    if not isinstance(name, str) or not name.strip():
-        fail("name", f"got {_describe(name)}, expected a non-empty string")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        fail("description", f"got {_describe(description)}, expected a string")
-    raw_events = data.get("events")
+    top = parse(_ScenarioKeys, data)
+    issues = list(top.issues)
     events: list[ScenarioEvent] = []
-    if not isinstance(raw_events, list):
-        fail("events", f"got {_describe(raw_events)}, expected a list of events")
-        raw_events = []
-    for index, raw in enumerate(raw_events):
-        events.extend(parse_fault_event(raw, f"events[{index}]", fail))
-    if issues:
+    raw_events = data.get("events") if isinstance(data, Mapping) else None
+    if isinstance(raw_events, list):  # even when the name is bad: every problem at once
+        for index, raw in enumerate(raw_events):
+            parsed, problems = parse_fault_event(raw, f"events[{index}]")
+            events.extend(parsed)
+            issues.extend(problems)
+    if issues or top.value is None:
         raise ConfigError(issues, source)
     events.sort(key=lambda e: e.at_s)  # stable: same-time events keep file order
-    return Scenario(events=tuple(events), name=str(name), description=str(description))
+    return Scenario(events=tuple(events), name=top.value.name, description=top.value.description)
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file.
 
-    :raises ConfigError: the file is missing, unreadable, not YAML, or invalid.
+    :raises ConfigError: the file is missing, unreadable, not UTF-8, not YAML, or invalid.
     """
-    file = Path(path)
-    try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(
-            [ConfigIssue("<file>", f"cannot read: {exc.strerror or exc}")], str(file)
-        ) from exc
-    return parse_scenario(load_yaml_text(text, str(file)), str(file))
+    return parse_scenario(load_yaml_file(path), str(path))
 
 
 def parse_fault_event(
     raw: object,
-    path: str,
-    fail: typing.Callable[[str, str], None],
+    path: str = "",
     *,
-    time_key: str = "at_s",
-    time_default: float | None = None,
-    extra_keys: tuple[str, ...] = (),
-) -> list[ScenarioEvent]:
-    """Validate one event mapping (``fault``, ``wheel`` and the fault's fields, plus a time).
+    keys: type[EventKeys] = ScheduledEventKeys,
+    shared: Collection[str] = (),
+) -> tuple[tuple[ScenarioEvent, ...], tuple[ConfigIssue, ...]]:
+    """Validate one event mapping: ``fault``, ``wheel``, the time key of ``keys`` and the
+    fault's own fields.
 
-    The time is read from ``time_key`` (a finite number >= 0), required unless ``time_default``
-    is given; ``extra_keys`` are allowed and ignored (the caller reads them).  Problems go to
-    ``fail(key_path, message)``, keys prefixed with ``path`` (empty: bare keys).  One event per
-    wheel (``wheel: all`` gives four); none when anything is wrong.
+    :param path: key path of the event (``events[1]``; empty: bare keys).
+    :param keys: the keys besides the fault's fields (:class:`ScheduledEventKeys`: ``at_s``,
+        :class:`DelayedEventKeys`: ``after_s``).
+    :param shared: further keys of the mapping that the caller reads (allowed, not read).
+    :returns: one event per wheel (``wheel: all`` gives four) and no issue, or no event and
+        every issue: a bad ``fault`` does not hide a bad ``wheel`` or time.
     """
-
-    def key(name: str) -> str:
-        return f"{path}.{name}" if path else name
-
-    if not isinstance(raw, Mapping):
-        fail(path or "<top>", f"got {_describe(raw)}, expected a mapping with fault, wheel, ...")
-        return []
-    at_s = raw.get(time_key, _NO_VALUE)
-    ok = True
-    if at_s is _NO_VALUE and time_default is not None:
-        at_s = time_default
-    if at_s is _NO_VALUE:
-        fail(key(time_key), "missing required key (a number >= 0, seconds after the start)")
-        ok = False
-    elif (
-        isinstance(at_s, bool)
-        or not isinstance(at_s, int | float)
-        or not math.isfinite(at_s)
-        or at_s < 0
-    ):
-        fail(key(time_key), f"got {_describe(at_s)}, expected a finite number >= 0")
-        ok = False
-    kind = raw.get("fault", _NO_VALUE)
-    if kind is _NO_VALUE:
-        fail(key("fault"), f"missing required key (one of {', '.join(FAULT_TYPES)})")
-        return []
-    if not isinstance(kind, str) or kind not in FAULT_TYPES:
-        close = difflib.get_close_matches(str(kind), list(FAULT_TYPES), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        fail(
-            key("fault"),
-            f"got {_describe(kind)}, expected one of {', '.join(FAULT_TYPES)}{hint}",
-        )
-        return []
-    cls = FAULT_TYPES[kind]
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    _unknown_keys(raw, (time_key, "fault", *extra_keys, *fields), path, fail)
-    hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    wheels: list[Wheel] = []
-    for name, fld in fields.items():
-        sub = key(name)
-        if name == "wheel":
-            wheels = _parse_wheels(raw.get("wheel", _NO_VALUE), sub, fail)
-            ok = ok and bool(wheels)
-            continue
-        if name in raw:
-            value = _parse_value(hints[name], raw[name], sub, fld, fail)
-        elif fld.default is not dataclasses.MISSING:
-            value = fld.default
-        else:
-            fail(sub, f"missing required key ({_expected(hints[name], fld)})")
-            value = _NO_VALUE
-        if value is _NO_VALUE:
-            ok = False
-        else:
-            values[name] = value
-    if not ok:
-        return []
-    assert isinstance(at_s, int | float)
-    return [ScenarioEvent(float(at_s), cls(wheel=w, **values)) for w in wheels]
-
-
-def _parse_wheels(raw: object, path: str, fail: typing.Callable[[str, str], None]) -> list[Wheel]:
-    names = [w.value for w in WHEEL_ORDER]
-    if raw is _NO_VALUE:
-        fail(path, f"missing required key (one of {', '.join(names)}, all)")
-        return []
-    if raw == "all":
-        return list(WHEEL_ORDER)
-    if isinstance(raw, str) and raw in names:
-        return [Wheel(raw)]
-    close = difflib.get_close_matches(str(raw), [*names, "all"], n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    fail(path, f"got {_describe(raw)}, expected one of {', '.join(names)}, all{hint}")
-    return []
-
-
-def _parse_value(
-    tp: Any,
-    raw: object,
-    path: str,
-    fld: dataclasses.Field[Any],
-    fail: typing.Callable[[str, str], None],
-) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        non_none = [a for a in args if a is not type(None)]
-        if raw is None:
-            return None
-        return _parse_value(non_none[0], raw, path, fld, fail)
-    if origin is Literal:
-        if isinstance(raw, str) and raw in args:
-            return raw
-        fail(path, f"got {_describe(raw)}, expected one of {', '.join(map(str, args))}")
-        return _NO_VALUE
-    if tp in (int, float):
-        bounds: Bounds = fld.metadata.get("bounds", Bounds())
-        if (
-            isinstance(raw, bool)
-            or not isinstance(raw, int | float)
-            or (tp is int and not isinstance(raw, int))
-            or not math.isfinite(raw)
-            or not bounds.holds(raw)
-        ):
-            fail(path, f"got {_describe(raw)}, expected {_expected(tp, fld)}")
-            return _NO_VALUE
-        return tp(raw)
-    raise TypeError(f"unsupported scenario field type {tp!r}")  # schema bug, not user input
-
-
-def _unknown_keys(
-    data: Mapping[Any, Any],
-    allowed: tuple[str, ...],
-    path: str,
-    fail: typing.Callable[[str, str], None],
-) -> None:
-    for key in data:
-        if key not in allowed:
-            close = difflib.get_close_matches(str(key), list(allowed), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            where = f"{path}.{key}" if path else str(key)
-            fail(where, f"unknown key{hint} (allowed: {', '.join(allowed)})")
-
-
-def _expected(tp: Any, fld: dataclasses.Field[Any]) -> str:
-    nullable = ""
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        nullable = " or null"
-        tp = next(a for a in typing.get_args(tp) if a is not type(None))
-    if typing.get_origin(tp) is Literal:
-        return "one of " + ", ".join(map(str, typing.get_args(tp))) + nullable
-    bounds: Bounds = fld.metadata.get("bounds", Bounds())
-    rng = bounds.describe()
-    base = "an integer" if tp is int else "a number"
-    return f"{base}{' ' + rng if rng else ''}{nullable}"
-
-
-def _describe(value: object) -> str:
-    if value is _NO_VALUE:
-        return "nothing"
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{text} ({type(value).__name__})"
+    head = parse(keys, raw, path=path, strict=False)
+    issues = list(head.issues)
+    kind = raw.get("fault") if isinstance(raw, Mapping) else None
+    cls = FAULT_TYPES.get(kind) if isinstance(kind, str) else None
+    if cls is None:  # reported by the head; which keys the fault takes is unknown
+        return (), tuple(issues)
+    head_keys = [f.name for f in dataclasses.fields(keys)]
+    # The wheel is read by the head (it may be "all"); the fault is parsed for one stand-in
+    # wheel and copied to each.
+    body = parse(cls, raw, path=path, given={"wheel": WHEEL_ORDER[0]}, shared=[*shared, *head_keys])
+    issues.extend(body.issues)
+    if issues or head.value is None or body.value is None:
+        return (), tuple(issues)
+    wheel = head.value.wheel
+    wheels = WHEEL_ORDER if wheel == "all" else (Wheel(wheel),)
+    fault = body.value
+    return tuple(
+        ScenarioEvent(head.value.delay_s, dataclasses.replace(fault, wheel=w)) for w in wheels
+    ), ()

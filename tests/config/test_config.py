@@ -47,7 +47,8 @@ def test_default_config_is_valid_and_documented(robot_config: RobotConfig) -> No
 def test_packaged_default_is_the_repo_file() -> None:
     import mecanum_drive.config as config_module
 
-    packaged = Path(config_module.__file__).with_name("data") / "robot.yaml"
+    # mecanum_drive/config/ is a package: the packaged copy is mecanum_drive/data/robot.yaml.
+    packaged = Path(config_module.__file__).parent.parent / "data" / "robot.yaml"
     assert packaged.read_text() == DEFAULT_CONFIG.read_text()
 
 
@@ -58,7 +59,9 @@ def test_typo_key_is_rejected_with_suggestion(raw: dict[str, Any]) -> None:
         i.startswith("geometry.wheel_radus_m: unknown key; did you mean 'wheel_radius_m'?")
         for i in issues
     ), issues
-    assert "geometry.wheel_radius_m: missing required key (a number > 0 and <= 1)" in issues
+    # The typo stands for the missing key: one problem, not a second "missing required key".
+    assert not any(i.startswith("geometry.wheel_radius_m:") for i in issues), issues
+    assert len(issues) == 1, issues
 
 
 def test_negative_radius_names_key_value_and_expectation(raw: dict[str, Any]) -> None:

@@ -261,7 +261,7 @@ def test_sim_inject_cli_against_a_running_sim(socket_path: str) -> None:
         assert json.loads(ok.stdout)["injected"][0]["wheel"] == "rear_right"
         bad = inject("{fault: silence, wheel: rear_right, duration_s: 0}")
         assert bad.returncode == 2
-        assert "refused: duration_s: got 0 (int), expected a number > 0" in bad.stderr
+        assert "refused: duration_s: got 0, expected a number > 0" in bad.stderr
         not_yaml = inject("{fault: [")
         assert not_yaml.returncode == 2
         assert "not YAML" in not_yaml.stderr
