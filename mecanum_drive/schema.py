@@ -248,7 +248,8 @@ def parse(
     :param rules: the cross-field rules to run (on ``cls`` and on nested dataclasses).
     """
     walker = _Walker(context, absent_if_null, rules)
-    value = walker.dataclass(cls, data, path, given or {}, tuple(shared), strict)
+    shared = shared if isinstance(shared, tuple) else tuple(shared)
+    value = walker.dataclass(cls, data, path, given or {}, shared, strict)
     issues = tuple(walker.issues)
     return Parsed(None if issues or value is _FAILED else value, issues)
 
@@ -306,39 +307,126 @@ def expected_text(tp: Any, field_spec: FieldSpec | None = None) -> str:
 # --------------------------------------------------------------------------------------------
 # The walker
 # --------------------------------------------------------------------------------------------
+#
+# Each field's type is resolved once into a _Plan (the socket API parses every request), and
+# the words of what was expected are only written for a value that fails.
 
+_NUMBER_TYPES = (int, float)
 #: "No value": the field failed (its issue is recorded) or is absent.
 _FAILED: Any = object()
 _REQUIRED: Any = object()
+_NONE: frozenset[str] = frozenset()
+
+
+class _Shape(enum.Enum):
+    UNION = enum.auto()
+    CHOICE = enum.auto()
+    ANY = enum.auto()
+    DATACLASS = enum.auto()
+    TUPLE = enum.auto()
+    BOOL = enum.auto()
+    STR = enum.auto()
+    INT = enum.auto()
+    FLOAT = enum.auto()
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """How to read a value of one type (``shown``: the declared type, for the messages)."""
+
+    shape: _Shape
+    tp: Any
+    shown: Any
+    spec: FieldSpec
+    nullable: bool = False
+    #: CHOICE: the allowed values (Literal members, enum members, choices) and their types.
+    options: tuple[Any, ...] = ()
+    option_types: frozenset[type] = frozenset()
+    #: CHOICE: (type, value) -> option (every option's value is hashable: str, int, bool).
+    lookup: Mapping[tuple[type, Any], Any] = dataclasses.field(default_factory=dict)
+    #: UNION: one plan per member but None; TUPLE: the plan of its items.
+    members: tuple[_Plan, ...] = ()
+    item: _Plan | None = None
+
+    def expected(self) -> str:
+        return expected_text(self.shown, self.spec)
+
+
+def _plan(tp: Any, fs: FieldSpec, shown: Any = None) -> _Plan:
+    shown = tp if shown is None else shown
+    if _is_union(tp):
+        args = typing.get_args(tp)
+        members = [a for a in args if a is not type(None)]
+        nullable = len(members) < len(args)
+        options = _union_options(members, fs)
+        if options is not None:
+            return _choice_plan(tp, shown, fs, options, nullable)
+        plans = tuple(_plan(m, fs, tp) for m in members)
+        return _Plan(_Shape.UNION, tp, shown, fs, nullable=nullable, members=plans)
+    options = _options(tp, fs)
+    if options is not None:
+        return _choice_plan(tp, shown, fs, options, False)
+    if tp is object or tp is Any:
+        return _Plan(_Shape.ANY, tp, shown, fs)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return _Plan(_Shape.DATACLASS, tp, shown, fs)
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if len(args) != 2 or args[1] is not Ellipsis:
+            raise TypeError(f"unsupported schema type {tp!r}: use tuple[X, ...]")
+        return _Plan(_Shape.TUPLE, tp, shown, fs, item=_plan(args[0], fs))
+    simple = {bool: _Shape.BOOL, str: _Shape.STR, int: _Shape.INT, float: _Shape.FLOAT}
+    if tp in simple:
+        return _Plan(simple[tp], tp, shown, fs)
+    raise TypeError(f"unsupported schema type {tp!r}")  # a schema bug, not user input
+
+
+def _choice_plan(
+    tp: Any, shown: Any, fs: FieldSpec, options: tuple[Any, ...], nullable: bool
+) -> _Plan:
+    # type() in the key too: True is not the Literal 1, nor 1 the string '1'.
+    lookup = {(type(_option_value(o)), _option_value(o)): o for o in options}
+    return _Plan(
+        _Shape.CHOICE,
+        tp,
+        shown,
+        fs,
+        nullable=nullable,
+        options=options,
+        option_types=frozenset(t for t, _ in lookup),
+        lookup=lookup,
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class _Field:
     name: str
-    tp: Any
-    spec: FieldSpec
+    plan: _Plan
     default: Any  # _REQUIRED when the field has none
     factory: Callable[[], Any] | None
 
 
 @functools.cache
 def _fields(cls: type) -> tuple[_Field, ...]:
-    """The fields of a schema dataclass, resolved once (the API parses on every request)."""
+    """The fields of a schema dataclass, resolved once."""
     hints = typing.get_type_hints(cls)
     out = []
     for fld in dataclasses.fields(cls):
         factory = None if fld.default_factory is dataclasses.MISSING else fld.default_factory
         default = _REQUIRED if fld.default is dataclasses.MISSING else fld.default
-        out.append(
-            _Field(
-                fld.name,
-                hints[fld.name],
-                fld.metadata.get(_META_KEY, FieldSpec()),
-                default,
-                factory,
-            )
-        )
+        plan = _plan(hints[fld.name], fld.metadata.get(_META_KEY, FieldSpec()))
+        out.append(_Field(fld.name, plan, default, factory))
     return tuple(out)
+
+
+@functools.cache
+def _layout(
+    cls: type, given: frozenset[str], shared: tuple[str, ...]
+) -> tuple[tuple[_Field, ...], tuple[str, ...], frozenset[str]]:
+    """The fields read from the data, and the keys allowed (in order, and as a set)."""
+    fields = tuple(f for f in _fields(cls) if f.name not in given)
+    allowed = tuple(dict.fromkeys([*shared, *(f.name for f in fields)]))
+    return fields, allowed, frozenset(allowed)
 
 
 class _Walker:
@@ -365,7 +453,7 @@ class _Walker:
     ) -> Any:
         if raw is None:
             raw = {}
-        if not isinstance(raw, Mapping):
+        if not isinstance(raw, dict) and not isinstance(raw, Mapping):  # dict: the fast path
             expected = "a mapping of keys"
             return self.fail(
                 path,
@@ -374,13 +462,12 @@ class _Walker:
                 raw,
                 expected,
             )
-        fields = [f for f in _fields(cls) if f.name not in given]
-        allowed = list(dict.fromkeys([*shared, *(f.name for f in fields)]))
+        fields, allowed, allowed_set = _layout(cls, frozenset(given) if given else _NONE, shared)
         # A typo of a required key is reported once, as the typo, not again as a missing key.
         typo_of: set[str] = set()
         if strict:
             for key in raw:
-                if isinstance(key, str) and key in allowed:
+                if isinstance(key, str) and key in allowed_set:
                     continue
                 close = suggest(str(key), allowed)
                 hint = f"; did you mean {close!r}?" if close else ""
@@ -396,13 +483,15 @@ class _Walker:
         values: dict[str, Any] = dict(given)
         complete = True
         for fld in fields:
-            sub = _join(path, fld.name)
-            if fld.name in raw and not (self.absent_if_null and raw[fld.name] is None):
-                value = self.value(fld.tp, fld.spec, raw[fld.name], sub, fld.tp)
-                if value is not _FAILED:
-                    value = self.checked(fld.spec.check, value, raw[fld.name], sub, fld)
-            elif fld.spec.default_from is not None:
-                value = fld.spec.default_from(self.context)
+            raw_value = raw.get(fld.name, _FAILED)
+            if raw_value is not _FAILED and not (self.absent_if_null and raw_value is None):
+                sub = f"{path}.{fld.name}" if path else fld.name
+                value = self.value(fld.plan, raw_value, sub)
+                check = fld.plan.spec.check
+                if value is not _FAILED and check is not None:
+                    value = self.checked(check, value, raw_value, sub, fld.plan)
+            elif fld.plan.spec.default_from is not None:
+                value = fld.plan.spec.default_from(self.context)
             elif fld.factory is not None:
                 value = fld.factory()
             elif fld.default is not _REQUIRED:
@@ -410,9 +499,13 @@ class _Walker:
             elif fld.name in typo_of:
                 value = _FAILED
             else:
-                expected = expected_text(fld.tp, fld.spec)
+                expected = fld.plan.expected()
                 value = self.fail(
-                    sub, IssueKind.MISSING, f"missing required key ({expected})", None, expected
+                    _join(path, fld.name),
+                    IssueKind.MISSING,
+                    f"missing required key ({expected})",
+                    None,
+                    expected,
                 )
             if value is _FAILED:
                 complete = False
@@ -426,100 +519,80 @@ class _Walker:
         # still read it (parse() returns no value while any issue stands).
         return cls(**values) if complete else _FAILED
 
-    def checked(self, check: Check | None, value: Any, raw: object, path: str, fld: _Field) -> Any:
-        if check is None:
-            return value
+    def checked(self, check: Check, value: Any, raw: object, path: str, plan: _Plan) -> Any:
         problem = check(value, self.context)
         if problem is None:
             return value
-        return self.fail(path, problem.kind, problem.message, raw, expected_text(fld.tp, fld.spec))
+        return self.fail(path, problem.kind, problem.message, raw, plan.expected())
 
-    def value(self, tp: Any, fs: FieldSpec, raw: object, path: str, shown: Any) -> Any:
-        """Parse one value of type ``tp``; ``shown`` is the declared type, for the messages."""
-        if _is_union(tp):
-            return self.union(tp, fs, raw, path)
-        options = _options(tp, fs)
-        if options is not None:
-            return self.choice(options, fs, raw, path, shown)
-        if tp is object or tp is Any:
-            return raw
-        if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-            return self.dataclass(tp, raw, path, {}, (), True)
-        if typing.get_origin(tp) is tuple:
-            return self.sequence(tp, fs, raw, path, shown)
-        if tp is bool:
-            if isinstance(raw, bool):
-                return raw
-            return self.wrong_type(raw, path, shown, fs)
-        if tp is str:
-            return self.string(fs, raw, path, shown)
-        if tp is int or tp is float:
-            return self.number(tp, fs, raw, path, shown)
-        raise TypeError(f"unsupported schema type {tp!r}")  # a schema bug, not user input
+    def value(self, plan: _Plan, raw: object, path: str) -> Any:
+        shape = plan.shape
+        if shape is _Shape.FLOAT or shape is _Shape.INT:
+            return self.number(plan, raw, path)
+        if raw is None and plan.nullable:
+            return None
+        if shape is _Shape.CHOICE:
+            return self.choice(plan, raw, path)
+        if shape is _Shape.STR:
+            return self.string(plan, raw, path)
+        if shape is _Shape.BOOL:
+            return raw if isinstance(raw, bool) else self.wrong_type(plan, raw, path)
+        if shape is _Shape.DATACLASS:
+            return self.dataclass(plan.tp, raw, path, {}, (), True)
+        if shape is _Shape.TUPLE:
+            return self.sequence(plan, raw, path)
+        if shape is _Shape.UNION:
+            for member in plan.members:
+                if _accepts(member, raw):
+                    return self.value(member, raw, path)
+            return self.wrong_type(plan, raw, path)
+        return raw  # _Shape.ANY
 
-    def wrong_type(self, raw: object, path: str, shown: Any, fs: FieldSpec) -> Any:
-        expected = expected_text(shown, fs)
+    def wrong_type(self, plan: _Plan, raw: object, path: str) -> Any:
+        expected = plan.expected()
         return self.fail(
             path, IssueKind.WRONG_TYPE, f"got {describe(raw)}, expected {expected}", raw, expected
         )
 
-    def union(self, tp: Any, fs: FieldSpec, raw: object, path: str) -> Any:
-        args = typing.get_args(tp)
-        members = [a for a in args if a is not type(None)]
-        if raw is None and len(members) < len(args):
-            return None
-        options = _union_options(members, fs)
-        if options is not None:
-            return self.choice(options, fs, raw, path, tp)
-        for member in members:
-            if _accepts(member, fs, raw):
-                return self.value(member, fs, raw, path, tp)
-        return self.wrong_type(raw, path, tp, fs)
-
-    def choice(
-        self, options: tuple[Any, ...], fs: FieldSpec, raw: object, path: str, shown: Any
-    ) -> Any:
-        for option in options:
-            value = option.value if isinstance(option, enum.Enum) else option
-            # type() too: True is not the Literal 1, nor 1 the string '1'.
-            if type(raw) is type(value) and raw == value:
-                return option
-        types_allowed = {type(o.value if isinstance(o, enum.Enum) else o) for o in options}
-        kind = IssueKind.INVALID_VALUE if type(raw) in types_allowed else IssueKind.WRONG_TYPE
+    def choice(self, plan: _Plan, raw: object, path: str) -> Any:
+        if type(raw) not in plan.option_types:
+            return self.wrong_type(plan, raw, path)
+        option = plan.lookup.get((type(raw), raw), _FAILED)
+        if option is not _FAILED:
+            return option
         close = None
-        if kind is IssueKind.INVALID_VALUE and isinstance(raw, str):
-            close = suggest(raw, [_option_text(o) for o in options])
+        if isinstance(raw, str):
+            close = suggest(raw, [_option_text(o) for o in plan.options])
         hint = f"; did you mean {close!r}?" if close else ""
-        expected = expected_text(shown, fs)
+        expected = plan.expected()
         return self.fail(
-            path, kind, f"got {describe(raw)}, expected {expected}{hint}", raw, expected
+            path,
+            IssueKind.INVALID_VALUE,
+            f"got {describe(raw)}, expected {expected}{hint}",
+            raw,
+            expected,
         )
 
-    def sequence(self, tp: Any, fs: FieldSpec, raw: object, path: str, shown: Any) -> Any:
-        args = typing.get_args(tp)
-        if len(args) != 2 or args[1] is not Ellipsis:
-            raise TypeError(f"unsupported schema type {tp!r}: use tuple[X, ...]")
+    def sequence(self, plan: _Plan, raw: object, path: str) -> Any:
+        fs, item = plan.spec, plan.item
+        assert item is not None  # a TUPLE plan has one
         if not isinstance(raw, list | tuple):
-            return self.wrong_type(raw, path, shown, fs)
+            return self.wrong_type(plan, raw, path)
         if len(raw) < fs.min_items or (fs.max_items is not None and len(raw) > fs.max_items):
-            expected = expected_text(shown, fs)
             return self.fail(
                 path,
                 IssueKind.OUT_OF_RANGE,
                 f"got {len(raw)} item{'s' if len(raw) != 1 else ''}, expected {_count_text(fs)}",
                 raw,
-                expected,
+                plan.expected(),
             )
         items = []
         complete = True
-        for index, item in enumerate(raw):
+        for index, raw_item in enumerate(raw):
             sub = f"{path}[{index}]"
-            value = self.value(args[0], fs, item, sub, args[0])
+            value = self.value(item, raw_item, sub)
             if value is not _FAILED and fs.each is not None:
-                problem = fs.each(value, self.context)
-                if problem is not None:
-                    expected = expected_text(args[0], fs)
-                    value = self.fail(sub, problem.kind, problem.message, item, expected)
+                value = self.checked(fs.each, value, raw_item, sub, item)
             if value is _FAILED:
                 complete = False
             else:
@@ -528,11 +601,12 @@ class _Walker:
             return _FAILED
         return tuple(dict.fromkeys(items)) if fs.distinct else tuple(items)
 
-    def string(self, fs: FieldSpec, raw: object, path: str, shown: Any) -> Any:
+    def string(self, plan: _Plan, raw: object, path: str) -> Any:
+        fs = plan.spec
         if not isinstance(raw, str):
-            return self.wrong_type(raw, path, shown, fs)
-        expected = expected_text(shown, fs)
+            return self.wrong_type(plan, raw, path)
         if not fs.blank_ok and not raw.strip():
+            expected = plan.expected()
             return self.fail(
                 path,
                 IssueKind.INVALID_VALUE,
@@ -546,31 +620,33 @@ class _Walker:
                 IssueKind.OUT_OF_RANGE,
                 f"got a string of {len(raw)} characters, expected at most {fs.max_chars}",
                 raw,
-                expected,
+                plan.expected(),
             )
         return raw
 
-    def number(self, tp: type, fs: FieldSpec, raw: object, path: str, shown: Any) -> Any:
-        if isinstance(raw, bool) or not isinstance(raw, int | float):
-            return self.wrong_type(raw, path, shown, fs)
-        if tp is int and not isinstance(raw, int):
-            return self.wrong_type(raw, path, shown, fs)
+    def number(self, plan: _Plan, raw: object, path: str) -> Any:
+        if isinstance(raw, bool) or not isinstance(raw, _NUMBER_TYPES):
+            return self.wrong_type(plan, raw, path)
         value: float = raw
-        if tp is float:
+        if plan.shape is _Shape.INT:
+            if not isinstance(raw, int):
+                return self.wrong_type(plan, raw, path)
+        else:
             try:
                 value = float(raw)
             except OverflowError:  # an integer beyond any double (JSON allows it)
                 value = math.inf if raw > 0 else -math.inf
-        expected = expected_text(shown, fs)
-        if not math.isfinite(value):
-            return self.fail(
-                path,
-                IssueKind.NOT_FINITE,
-                f"got {value!r}, expected a finite number ({expected})",
-                raw,
-                expected,
-            )
-        if not fs.bounds.holds(value):
+            if not math.isfinite(value):
+                expected = plan.expected()
+                return self.fail(
+                    path,
+                    IssueKind.NOT_FINITE,
+                    f"got {value!r}, expected a finite number ({expected})",
+                    raw,
+                    expected,
+                )
+        if not plan.spec.bounds.holds(value):
+            expected = plan.expected()
             shown_raw = _shorten(repr(raw))  # the type is right, only the value is off
             return self.fail(
                 path, IssueKind.OUT_OF_RANGE, f"got {shown_raw}, expected {expected}", raw, expected
@@ -605,31 +681,37 @@ def _options(tp: Any, fs: FieldSpec) -> tuple[Any, ...] | None:
 def _union_options(members: list[Any], fs: FieldSpec) -> tuple[Any, ...] | None:
     """A union of choices is one choice (``Wheel | Literal["all"]``); otherwise None."""
     per_member = [_options(m, fs) for m in members]
-    if len(members) < 2 or any(o is None for o in per_member):
+    if not members or any(o is None for o in per_member):
         return None
     return tuple(option for options in per_member for option in options or ())
 
 
+def _option_value(option: Any) -> Any:
+    return option.value if isinstance(option, enum.Enum) else option
+
+
 def _option_text(option: Any) -> str:
-    return str(option.value if isinstance(option, enum.Enum) else option)
+    return str(_option_value(option))
 
 
-def _accepts(tp: Any, fs: FieldSpec, raw: object) -> bool:
+def _accepts(plan: _Plan, raw: object) -> bool:
     """Whether a union member is the one meant for a value of this type."""
-    if tp is int:
+    shape = plan.shape
+    if shape is _Shape.INT:
         return isinstance(raw, int) and not isinstance(raw, bool)
-    if tp is float:
+    if shape is _Shape.FLOAT:
         return isinstance(raw, int | float) and not isinstance(raw, bool)
-    if tp is bool or tp is str:
-        return isinstance(raw, tp)
-    if dataclasses.is_dataclass(tp):
+    if shape is _Shape.BOOL:
+        return isinstance(raw, bool)
+    if shape is _Shape.STR:
+        return isinstance(raw, str)
+    if shape is _Shape.DATACLASS:
         return isinstance(raw, Mapping)
-    if typing.get_origin(tp) is tuple:
+    if shape is _Shape.TUPLE:
         return isinstance(raw, list | tuple)
-    options = _options(tp, fs)
-    if options is not None:
-        return any(type(raw) is type(o.value if isinstance(o, enum.Enum) else o) for o in options)
-    return tp is object or tp is Any
+    if shape is _Shape.CHOICE:
+        return type(raw) in plan.option_types
+    return True  # _Shape.ANY (a UNION member is never a union)
 
 
 def _count_text(fs: FieldSpec) -> str:

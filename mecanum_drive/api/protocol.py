@@ -7,21 +7,24 @@ strict and happens here, once, at the edge: malformed JSON, a JSON ``NaN``/``Inf
 duplicate or unknown key, a wrong type (``true`` is not a number), a non-finite or out-of-range
 number all raise :class:`RequestError`, whose :meth:`RequestError.to_reply` names the field.
 
-Pure and light: standard library only (plus :mod:`mecanum_drive.errors`), so the client
+Pure and light: standard library only (plus :mod:`mecanum_drive.errors` and the validation
+layer :mod:`mecanum_drive.schema`, standard library only too), so the client
 (:mod:`mecanum_drive.api.client`) and the jog tool can share the schema without importing numpy,
 python-can or the control core.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeAlias
 
-from mecanum_drive.errors import MecanumDriveError
+from mecanum_drive.errors import ConfigIssue, IssueKind, MecanumDriveError
+from mecanum_drive.schema import Problem, parse, spec
 
 #: The API version a server speaks; ``hello`` reports it, a client may insist on it.
 API_VERSION = 1
@@ -96,10 +99,41 @@ class Command(enum.StrEnum):
     CLEAR_FAULTS = "clear_faults"
 
 
-_COMMANDS = frozenset(c.value for c in Command)
-
-
 # -- requests ------------------------------------------------------------------------------------
+#
+# Each request type is described once, by its dataclass: the fields (besides ``id``) are the
+# keys it takes, their types and spec() metadata the validation, and the schema layer's issue
+# kinds the error codes (_CODES).  parse_request reports the first problem found.
+
+
+def _speaks_our_version(version: int, _ctx: object) -> Problem | None:
+    if version == API_VERSION:
+        return None
+    return Problem(
+        f"this server speaks API version {API_VERSION}, not {version}", IssueKind.UNSUPPORTED
+    )
+
+
+def _telemetry_rate(ctx: ParseContext) -> float:
+    return ctx.max_rate_hz
+
+
+def _within_telemetry_rate(rate_hz: float, ctx: ParseContext) -> Problem | None:
+    if rate_hz <= ctx.max_rate_hz:
+        return None
+    return Problem(
+        f"got {rate_hz:g}, expected 0 < rate_hz <= {ctx.max_rate_hz:g} (daemon.telemetry_hz)",
+        IssueKind.OUT_OF_RANGE,
+    )
+
+
+def _offered(topic: Topic, ctx: ParseContext) -> Problem | None:
+    if topic in ctx.topics:
+        return None
+    only = " (only with --simulate)" if topic is Topic.TRUTH else ""
+    return Problem(
+        f"topic {topic.value!r} is not offered by this server{only}", IssueKind.UNAVAILABLE
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,8 +141,10 @@ class Hello:
     """``hello``: the server's API version and capabilities."""
 
     id: RequestId
-    api_version: int | None
-    client: str | None
+    #: Refused unless it is this server's API_VERSION.
+    api_version: int | None = spec(None, check=_speaks_our_version)
+    #: For the log.
+    client: str | None = spec(None, max_chars=MAX_ID_CHARS, blank_ok=True)
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,7 +159,7 @@ class SetTwist:
 
 @dataclass(frozen=True, slots=True)
 class DriveCommand:
-    """``arm``, ``disarm``, ``estop``, ``clear_faults``."""
+    """``arm``, ``disarm``, ``estop``, ``clear_faults`` (the request's type is the command)."""
 
     id: RequestId
     command: Command
@@ -134,9 +170,9 @@ class ResetOdometry:
     """``reset_odometry``: re-anchor the odometry pose, m, m, rad."""
 
     id: RequestId
-    x: float
-    y: float
-    theta: float
+    x: float = spec(0.0, ge=-MAX_POSE_COORD_M, le=MAX_POSE_COORD_M)
+    y: float = spec(0.0, ge=-MAX_POSE_COORD_M, le=MAX_POSE_COORD_M)
+    theta: float = spec(0.0, ge=-MAX_POSE_THETA_RAD, le=MAX_POSE_THETA_RAD)
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,8 +187,16 @@ class Subscribe:
     """``subscribe``: stream ``topics`` at ``rate_hz`` (replaces an earlier subscription)."""
 
     id: RequestId
-    rate_hz: float
-    topics: tuple[Topic, ...]
+    #: Default and ceiling: the server's ``daemon.telemetry_hz``.
+    rate_hz: float = spec(gt=0.0, check=_within_telemetry_rate, default_from=_telemetry_rate)
+    #: Repeats are dropped (the first stays); only the topics this server offers.
+    topics: tuple[Topic, ...] = spec(
+        (Topic.ODOMETRY, Topic.HEALTH),
+        min_items=1,
+        max_items=MAX_TOPICS,
+        distinct=True,
+        each=_offered,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,19 +210,33 @@ ParsedRequest: TypeAlias = (
     Hello | SetTwist | DriveCommand | ResetOdometry | GetHealth | Subscribe | Unsubscribe
 )
 
-#: Request type -> the keys it allows besides ``type`` and ``id``.
-REQUEST_FIELDS: Mapping[str, tuple[str, ...]] = {
-    "hello": ("api_version", "client"),
-    "set_twist": ("vx", "vy", "wz"),
-    "arm": (),
-    "disarm": (),
-    "estop": (),
-    "clear_faults": (),
-    "reset_odometry": ("x", "y", "theta"),
-    "get_health": (),
-    "subscribe": ("rate_hz", "topics"),
-    "unsubscribe": (),
+#: Request type -> its dataclass and the fields its type gives (not keys of the packet).
+REQUEST_TYPES: Mapping[str, tuple[type[ParsedRequest], Mapping[str, Any]]] = {
+    "hello": (Hello, {}),
+    "set_twist": (SetTwist, {}),
+    **{command.value: (DriveCommand, {"command": command}) for command in Command},
+    "reset_odometry": (ResetOdometry, {}),
+    "get_health": (GetHealth, {}),
+    "subscribe": (Subscribe, {}),
+    "unsubscribe": (Unsubscribe, {}),
 }
+
+#: Request type -> the keys it allows besides ``type`` and ``id`` (from its dataclass).
+REQUEST_FIELDS: Mapping[str, tuple[str, ...]] = {
+    name: tuple(f.name for f in dataclasses.fields(cls) if f.name != "id" and f.name not in given)
+    for name, (cls, given) in REQUEST_TYPES.items()
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Envelope:
+    """The keys every request has: its ``type`` (which dataclass reads the rest) and ``id``."""
+
+    #: Read first: an error reply carries it when it is valid.  (A valid id parses to itself.)
+    id: int | str | None = spec(  # RequestId
+        None, ge=-MAX_ID_INT, le=MAX_ID_INT, max_chars=MAX_ID_CHARS, blank_ok=True
+    )
+    type: str = spec(choices=REQUEST_TYPES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +249,22 @@ class ParseContext:
 
     max_rate_hz: float
     topics: frozenset[Topic]
+
+
+#: The error code of each kind of problem (an unknown ``type`` is ``unknown_type``).
+_CODES: Mapping[IssueKind, ErrorCode] = {
+    IssueKind.UNKNOWN_KEY: ErrorCode.UNKNOWN_FIELD,
+    IssueKind.MISSING: ErrorCode.MISSING_FIELD,
+    IssueKind.WRONG_TYPE: ErrorCode.WRONG_TYPE,
+    IssueKind.NOT_FINITE: ErrorCode.NOT_FINITE,
+    IssueKind.OUT_OF_RANGE: ErrorCode.OUT_OF_RANGE,
+    IssueKind.INVALID_VALUE: ErrorCode.INVALID_VALUE,
+    IssueKind.UNSUPPORTED: ErrorCode.UNSUPPORTED_VERSION,
+    IssueKind.UNAVAILABLE: ErrorCode.UNAVAILABLE,
+    IssueKind.CONFLICT: ErrorCode.INVALID_VALUE,
+}
+#: Longest field name echoed in an error (an unknown key may be as long as the packet).
+_MAX_FIELD_CHARS = 40
 
 
 class _NonFiniteTokenError(ValueError):
@@ -255,193 +329,27 @@ def decode_object(packet: bytes, *, max_bytes: int) -> dict[str, Any]:
 def parse_request(packet: bytes, ctx: ParseContext) -> ParsedRequest:
     """Validate one request packet.
 
-    :raises RequestError: naming the field at fault; ``request_id`` is set when the id itself
-        was valid, so the error reply can carry it.
+    :raises RequestError: for the first problem found, naming the field at fault;
+        ``request_id`` is set when the id itself was valid, so the error reply can carry it.
     """
     obj = decode_object(packet, max_bytes=MAX_REQUEST_BYTES)
-    request_id = _parse_id(obj)
-    try:
-        return _parse_body(obj, request_id, ctx)
-    except RequestError as exc:
-        exc.request_id = request_id
-        raise
-
-
-def _parse_id(obj: Mapping[str, Any]) -> RequestId:
-    if "id" not in obj:
-        return None
-    value = obj["id"]
-    if value is None:
-        return None
-    if isinstance(value, str):
-        if len(value) > MAX_ID_CHARS:
-            raise RequestError(
-                ErrorCode.OUT_OF_RANGE, f"expected at most {MAX_ID_CHARS} characters", "id"
-            )
-        return value
-    if isinstance(value, int) and not isinstance(value, bool):
-        if abs(value) > MAX_ID_INT:
-            raise RequestError(ErrorCode.OUT_OF_RANGE, f"expected |id| <= 2^53, got {value}", "id")
-        return value
-    raise RequestError(
-        ErrorCode.WRONG_TYPE,
-        f"expected an integer, a string or null, got {_json_type(value)}",
-        "id",
+    envelope = parse(_Envelope, obj, strict=False, absent_if_null=True)
+    if envelope.value is None:
+        id_failed = any(issue.path == "id" for issue in envelope.issues)
+        raise _refusal(envelope.issues, None if id_failed else obj.get("id"))
+    request_id = envelope.value.id
+    cls, given = REQUEST_TYPES[envelope.value.type]
+    body = parse(
+        cls,
+        obj,
+        context=ctx,
+        given={"id": request_id, **given},
+        shared=("type", "id"),
+        absent_if_null=True,
     )
-
-
-def _parse_body(obj: Mapping[str, Any], request_id: RequestId, ctx: ParseContext) -> ParsedRequest:
-    if "type" not in obj:
-        raise RequestError(ErrorCode.MISSING_FIELD, "every request needs a type", "type")
-    kind = obj["type"]
-    if not isinstance(kind, str):
-        raise RequestError(
-            ErrorCode.WRONG_TYPE, f"expected a string, got {_json_type(kind)}", "type"
-        )
-    allowed = REQUEST_FIELDS.get(kind)
-    if allowed is None:
-        raise RequestError(
-            ErrorCode.UNKNOWN_TYPE,
-            f"unknown request type {kind[:40]!r}; expected one of {', '.join(REQUEST_FIELDS)}",
-            "type",
-        )
-    for key in obj:
-        if key not in allowed and key not in ("type", "id"):
-            extra = f"; {kind} takes {', '.join(allowed)}" if allowed else f"; {kind} takes none"
-            raise RequestError(ErrorCode.UNKNOWN_FIELD, f"unknown field{extra}", key[:40])
-    if kind == "set_twist":
-        return SetTwist(
-            request_id,
-            _number(obj, "vx", required=True),
-            _number(obj, "vy", required=True),
-            _number(obj, "wz", required=True),
-        )
-    if kind in _COMMANDS:
-        return DriveCommand(request_id, Command(kind))
-    if kind == "reset_odometry":
-        lim_m, lim_rad = MAX_POSE_COORD_M, MAX_POSE_THETA_RAD
-        return ResetOdometry(
-            request_id,
-            _number(obj, "x", lo=-lim_m, hi=lim_m),
-            _number(obj, "y", lo=-lim_m, hi=lim_m),
-            _number(obj, "theta", lo=-lim_rad, hi=lim_rad),
-        )
-    if kind == "get_health":
-        return GetHealth(request_id)
-    if kind == "subscribe":
-        return _parse_subscribe(obj, request_id, ctx)
-    if kind == "unsubscribe":
-        return Unsubscribe(request_id)
-    assert kind == "hello"
-    return _parse_hello(obj, request_id)
-
-
-def _parse_hello(obj: Mapping[str, Any], request_id: RequestId) -> Hello:
-    version: int | None = None
-    if obj.get("api_version") is not None:
-        raw = obj["api_version"]
-        if isinstance(raw, bool) or not isinstance(raw, int):
-            raise RequestError(
-                ErrorCode.WRONG_TYPE, f"expected an integer, got {_json_type(raw)}", "api_version"
-            )
-        if raw != API_VERSION:
-            raise RequestError(
-                ErrorCode.UNSUPPORTED_VERSION,
-                f"this server speaks API version {API_VERSION}, not {raw}",
-                "api_version",
-            )
-        version = raw
-    client: str | None = None
-    if obj.get("client") is not None:
-        raw = obj["client"]
-        if not isinstance(raw, str):
-            raise RequestError(
-                ErrorCode.WRONG_TYPE, f"expected a string, got {_json_type(raw)}", "client"
-            )
-        if len(raw) > MAX_ID_CHARS:
-            raise RequestError(
-                ErrorCode.OUT_OF_RANGE, f"expected at most {MAX_ID_CHARS} characters", "client"
-            )
-        client = raw
-    return Hello(request_id, version, client)
-
-
-def _parse_subscribe(obj: Mapping[str, Any], request_id: RequestId, ctx: ParseContext) -> Subscribe:
-    rate = ctx.max_rate_hz
-    if obj.get("rate_hz") is not None:
-        rate = _number(obj, "rate_hz")
-        if not 0.0 < rate <= ctx.max_rate_hz:
-            raise RequestError(
-                ErrorCode.OUT_OF_RANGE,
-                f"got {rate:g}, expected 0 < rate_hz <= {ctx.max_rate_hz:g} (daemon.telemetry_hz)",
-                "rate_hz",
-            )
-    topics: tuple[Topic, ...] = (Topic.ODOMETRY, Topic.HEALTH)
-    if obj.get("topics") is not None:
-        raw = obj["topics"]
-        if not isinstance(raw, list):
-            raise RequestError(
-                ErrorCode.WRONG_TYPE, f"expected a list of strings, got {_json_type(raw)}", "topics"
-            )
-        if not 1 <= len(raw) <= MAX_TOPICS:
-            raise RequestError(
-                ErrorCode.OUT_OF_RANGE,
-                f"expected 1 to {MAX_TOPICS} topics, got {len(raw)}",
-                "topics",
-            )
-        chosen: list[Topic] = []
-        for i, name in enumerate(raw):
-            where = f"topics[{i}]"
-            if not isinstance(name, str):
-                raise RequestError(
-                    ErrorCode.WRONG_TYPE, f"expected a string, got {_json_type(name)}", where
-                )
-            try:
-                topic = Topic(name)
-            except ValueError:
-                names = ", ".join(t.value for t in Topic)
-                raise RequestError(
-                    ErrorCode.INVALID_VALUE, f"unknown topic {name[:40]!r}; expected {names}", where
-                ) from None
-            if topic not in ctx.topics:
-                raise RequestError(
-                    ErrorCode.UNAVAILABLE,
-                    f"topic {topic.value!r} is not offered by this server"
-                    + (" (only with --simulate)" if topic is Topic.TRUTH else ""),
-                    where,
-                )
-            if topic not in chosen:
-                chosen.append(topic)
-        topics = tuple(chosen)
-    return Subscribe(request_id, rate, topics)
-
-
-def _number(
-    obj: Mapping[str, Any],
-    name: str,
-    *,
-    required: bool = False,
-    lo: float | None = None,
-    hi: float | None = None,
-) -> float:
-    if name not in obj or obj[name] is None:
-        if required:
-            raise RequestError(ErrorCode.MISSING_FIELD, "required number", name)
-        return 0.0
-    raw = obj[name]
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
-        raise RequestError(ErrorCode.WRONG_TYPE, f"expected a number, got {_json_type(raw)}", name)
-    try:
-        value = float(raw)
-    except OverflowError:  # a huge JSON integer
-        value = math.inf if raw > 0 else -math.inf
-    if not math.isfinite(value):
-        raise RequestError(ErrorCode.NOT_FINITE, f"expected a finite number, got {value!r}", name)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise RequestError(
-            ErrorCode.OUT_OF_RANGE, f"got {value:g}, expected {lo:g} <= {name} <= {hi:g}", name
-        )
-    return value
+    if body.value is None:
+        raise _refusal(body.issues, request_id)
+    return body.value
 
 
 def _json_type(value: object) -> str:
@@ -455,9 +363,16 @@ def _json_type(value: object) -> str:
         return "a string"
     if isinstance(value, list):
         return "a list"
-    if isinstance(value, dict):
-        return "an object"
     return type(value).__name__
+
+
+def _refusal(issues: Sequence[ConfigIssue], request_id: RequestId) -> RequestError:
+    """The error for the first of ``issues``."""
+    issue = issues[0]
+    code = _CODES[issue.kind]
+    if issue.path == "type" and issue.kind is IssueKind.INVALID_VALUE:
+        code = ErrorCode.UNKNOWN_TYPE
+    return RequestError(code, issue.message, issue.path[:_MAX_FIELD_CHARS], request_id)
 
 
 # -- replies and events --------------------------------------------------------------------------

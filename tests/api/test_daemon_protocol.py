@@ -3,8 +3,11 @@ out-of-range request is refused with the field named; valid requests parse to th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import subprocess
+import sys
 
 import pytest
 from hypothesis import given
@@ -14,6 +17,8 @@ from mecanum_drive.api.protocol import (
     API_VERSION,
     MAX_MESSAGE_BYTES,
     MAX_REQUEST_BYTES,
+    REQUEST_FIELDS,
+    REQUEST_TYPES,
     Command,
     DriveCommand,
     ErrorCode,
@@ -189,3 +194,114 @@ def test_protocol_encode_is_strict_json_and_bounded() -> None:
     with pytest.raises(ValueError, match="exceeds"):
         encode({"blob": "x" * MAX_MESSAGE_BYTES})
     assert API_VERSION == 1
+
+
+# -- one description per request: the schema layer ------------------------------------------------
+
+
+def test_protocol_allowed_keys_follow_from_each_request_dataclass() -> None:
+    assert REQUEST_FIELDS == {
+        "hello": ("api_version", "client"),
+        "set_twist": ("vx", "vy", "wz"),
+        "arm": (),
+        "disarm": (),
+        "estop": (),
+        "clear_faults": (),
+        "reset_odometry": ("x", "y", "theta"),
+        "get_health": (),
+        "subscribe": ("rate_hz", "topics"),
+        "unsubscribe": (),
+    }
+    for name, (cls, implied) in REQUEST_TYPES.items():
+        assert {f.name for f in dataclasses.fields(cls)} == {"id", *REQUEST_FIELDS[name], *implied}
+
+
+@pytest.mark.parametrize(
+    ("packet", "code", "field", "words"),
+    [
+        (
+            b'{"type": "set_twist", "vx": 0, "vy": 0, "wzz": 0}',
+            ErrorCode.UNKNOWN_FIELD,
+            "wzz",
+            "did you mean 'wz'?",
+        ),
+        (b'{"type": "arm", "force": true}', ErrorCode.UNKNOWN_FIELD, "force", "allowed: type, id"),
+        (b'{"type": "subscibe"}', ErrorCode.UNKNOWN_TYPE, "type", "did you mean 'subscribe'?"),
+        (b'{"type": null}', ErrorCode.MISSING_FIELD, "type", "missing"),  # null is absent
+        (b'{"type": "set_twist", "vx": 0, "vy": 0}', ErrorCode.MISSING_FIELD, "wz", "a number"),
+        (
+            b'{"type": "subscribe", "topics": ["odometyr"]}',
+            ErrorCode.INVALID_VALUE,
+            "topics[0]",
+            "did you mean 'odometry'?",
+        ),
+        (
+            b'{"type": "subscribe", "topics": ["health", "truth"]}',
+            ErrorCode.UNAVAILABLE,
+            "topics[1]",
+            "only with --simulate",
+        ),
+        (
+            b'{"type": "hello", "client": "' + b"c" * 65 + b'"}',
+            ErrorCode.OUT_OF_RANGE,
+            "client",
+            "at most 64",
+        ),
+        (
+            b'{"type": "arm", "id": "' + b"i" * 65 + b'"}',
+            ErrorCode.OUT_OF_RANGE,
+            "id",
+            "at most 64",
+        ),
+        (b'{"type": "reset_odometry", "theta": -1e4}', ErrorCode.OUT_OF_RANGE, "theta", "-1000"),
+        (
+            b'{"type": "set_twist", "vx": 0, "vy": 0, "wz": 1' + b"0" * 400 + b"}",
+            ErrorCode.NOT_FINITE,
+            "wz",
+            "finite",
+        ),
+    ],
+)
+def test_protocol_messages_name_the_problem(
+    packet: bytes, code: ErrorCode, field: str, words: str
+) -> None:
+    exc = _refused(packet)
+    assert (exc.code, exc.field) == (code, field), exc.message
+    assert words in exc.message
+
+
+def test_protocol_long_unknown_key_is_cut_in_the_field() -> None:
+    exc = _refused(_packet({"type": "arm", "k" * 200: 1}))
+    assert exc.code is ErrorCode.UNKNOWN_FIELD
+    assert exc.field == "k" * 40
+
+
+def test_protocol_error_reply_carries_the_id_when_only_the_type_is_bad() -> None:
+    assert _refused(_packet({"type": "fly", "id": "x"})).request_id == "x"
+    assert _refused(_packet({"type": "fly", "id": 1.5})).request_id is None  # the id is bad too
+
+
+def test_protocol_imports_only_the_standard_library_and_its_own_light_modules() -> None:
+    code = (
+        "import sys, mecanum_drive.api.protocol, mecanum_drive.api.client\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('numpy', 'can', 'yaml', 'filterpy', 'cantools', 'firmware_proto')))\n"
+        "print(sorted(m for m in sys.modules if m.startswith('mecanum_drive')))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    heavy, ours = result.stdout.splitlines()
+    assert heavy == "[]"
+    assert ours == str(
+        sorted(
+            [
+                "mecanum_drive",
+                "mecanum_drive.api",
+                "mecanum_drive.api.client",
+                "mecanum_drive.api.protocol",
+                "mecanum_drive.errors",
+                "mecanum_drive.schema",
+            ]
+        )
+    )
