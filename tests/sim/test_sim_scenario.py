@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
-from mecanum_drive.errors import ConfigError
+from mecanum_drive.errors import ConfigError, IssueKind
 from mecanum_drive.sim.faults import CorruptFrames, FreezeEncoder, LatchFault, Reboot, Slip
 from mecanum_drive.sim.scenario import load_scenario, parse_scenario
 
@@ -100,3 +100,21 @@ def test_scenario_latch_fault_parses() -> None:
     )
     assert scenario.events[0].fault == LatchFault(Wheel.REAR_LEFT, "encoder_fault")
     assert scenario.events[0].at_s == 0.25
+
+
+def test_scenario_bad_fault_does_not_hide_the_other_keys() -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_scenario({"events": [{"at_s": "soon", "fault": "silense", "wheel": "rear_rigth"}]})
+    paths = {issue.path: issue for issue in info.value.issues}
+    assert sorted(paths) == ["events[0].at_s", "events[0].fault", "events[0].wheel"]
+    assert "did you mean 'silence'" in paths["events[0].fault"].message
+    assert paths["events[0].fault"].kind is IssueKind.INVALID_VALUE
+    assert paths["events[0].at_s"].kind is IssueKind.WRONG_TYPE
+
+
+def test_scenario_non_utf8_file_names_the_byte(tmp_path: Path) -> None:
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes(b"name: d\xe9mo\nevents: []\n")  # the Latin-1 0xe9 is at offset 7
+    with pytest.raises(ConfigError) as info:
+        load_scenario(bad)
+    assert str(info.value).startswith(f"{bad}: byte 7 (line 1): not UTF-8")
