@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from mecanum_drive.config import CanConfig, RobotConfig, load_config
 from mecanum_drive.errors import DriveError, UsageError
+from mecanum_drive.schema import field_spec
 
 if TYPE_CHECKING:
     import can
@@ -68,8 +69,9 @@ def positive_float(text: str) -> float:
 
 def bitrate_range() -> tuple[int, int]:
     """The lowest and highest ``can.bitrate`` the configuration accepts, bit/s."""
-    field = next(f for f in dataclasses.fields(CanConfig) if f.name == "bitrate")
-    bounds = field.metadata["bounds"]
+    bounds = field_spec(CanConfig, "bitrate").bounds
+    assert bounds.ge is not None  # the schema gives both bounds
+    assert bounds.le is not None
     return int(bounds.ge), int(bounds.le)
 
 
