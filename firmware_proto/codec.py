@@ -126,6 +126,26 @@ class Codec:
         """The signals of a message by DBC name, as read from the DBC."""
         return dict(self._layout.signals[self.frame_info(message).name])
 
+    def field_range(self, message: MessageType | str, field: str) -> tuple[float, float]:
+        """The range of a numeric field, from the DBC signal that carries it, in the field's
+        units: the smallest and largest value :meth:`encode` accepts, and what a sender
+        saturates a reading to (``field_range(WheelFeedback, "velocity_radps")`` is
+        ``(-32.767, 32.767)``).
+
+        :param field: a field carried as a number (``velocity_radps``, ``bus_voltage_v``, ...).
+        :raises UnknownFrameError: no such message.
+        :raises KeyError: the message has no numeric field of that name.
+        """
+        info = self.frame_info(message)
+        bindings = FIELD_SIGNALS[info.message_type]
+        binding = bindings.get(field)
+        if not isinstance(binding, Raw | Scaled):
+            numeric = [name for name, b in bindings.items() if isinstance(b, Raw | Scaled)]
+            raise KeyError(
+                f"{info.name} has no numeric field {field!r}; expected one of {', '.join(numeric)}"
+            )
+        return self._layout.signals[info.name][binding.signal].physical_range
+
     def frame_id(self, message: MessageType | str, node_id: int | None = None) -> int:
         """The arbitration id of a message for a node.
 

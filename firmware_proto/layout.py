@@ -82,6 +82,12 @@ class SignalLayout:
         """The physical value of a raw value."""
         return raw * self.scale + self.offset
 
+    @property
+    def physical_range(self) -> tuple[float, float]:
+        """The smallest and largest physical value the signal carries: the DBC's minimum and
+        maximum, as whole raw steps (what an encoder accepts, and what a sender saturates to)."""
+        return self.physical(self.raw_min), self.physical(self.raw_max)
+
 
 @dataclass(frozen=True, slots=True)
 class FrameInfo:

@@ -307,6 +307,36 @@ def test_codec_frame_id_and_identify() -> None:
         CODEC.identify(0x060)
 
 
+def test_codec_field_range_is_the_dbc_signal_range() -> None:
+    # The DBC's [min|max] of the signal behind each field, in the field's units.
+    assert CODEC.field_range(WheelFeedback, "velocity_radps") == (-32.767, 32.767)
+    assert CODEC.field_range("WheelCommand", "velocity_radps") == (-32.767, 32.767)
+    assert CODEC.field_range(WheelStatus, "bus_voltage_v") == (0.0, 63.75)
+    assert CODEC.field_range(WheelStatus, "motor_current_a") == (-32.0, 31.75)
+    assert CODEC.field_range(WheelStatus, "temperature_c") == (-40.0, 215.0)  # offset -40
+    assert CODEC.field_range(WheelStatus, "rejected_frames") == (0, 255)
+    assert CODEC.field_range(ImuYawRate, "yaw_rate_radps") == (-16.3835, 16.3835)
+    # Every end of every range encodes, and one LSB beyond it does not.
+    status = WheelStatus(0, BoardState.IDLE, FaultFlags(0), 24.0, 0.0, 20.0, 1, 0, 0, 0)
+    for name, lsb in (("bus_voltage_v", 0.25), ("motor_current_a", 0.25), ("temperature_c", 1)):
+        low, high = CODEC.field_range(WheelStatus, name)
+        CODEC.encode(replace(status, **{name: low}))
+        CODEC.encode(replace(status, **{name: high}))
+        with pytest.raises(ValueRangeError):
+            CODEC.encode(replace(status, **{name: high + lsb}))
+        with pytest.raises(ValueRangeError):
+            CODEC.encode(replace(status, **{name: low - lsb}))
+
+
+def test_codec_field_range_of_a_non_numeric_field_is_a_key_error() -> None:
+    with pytest.raises(KeyError, match=r"no numeric field 'mode'.*velocity_radps, counter"):
+        CODEC.field_range(WheelCommand, "mode")
+    with pytest.raises(KeyError, match="no numeric field 'speed'"):
+        CODEC.field_range(WheelCommand, "speed")
+    with pytest.raises(UnknownFrameError):
+        CODEC.field_range("Heartbeat", "velocity_radps")
+
+
 def _accepted(filters: list[dict[str, Any]]) -> set[int]:
     return {i for i in range(0x800) if any(i & f["can_mask"] == f["can_id"] for f in filters)}
 
