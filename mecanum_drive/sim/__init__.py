@@ -2,10 +2,13 @@
 
 Pure core (explicit time, deterministic for a seed)::
 
-    motor.Motor          first-order speed response with limits, floor-quantized encoder, noise
-    board.WheelBoard     one board's firmware (firmware_proto/README.md), raw frames in and out
-    robot.SimulatedRobot four boards + motors + exact SE(2) ground truth + fault injection
-    faults, scenario     the injectable faults and their YAML timeline
+    firmware.WheelFirmware     one board's firmware (firmware_proto/README.md), nothing else
+    motor.Motor                first-order speed response with limits, floor-quantized encoder
+    hardware.SimulatedHardware the sensors the firmware reads; injected causes, frozen encoder
+    link.CanLink               the board's link to the bus; frames dropped, corrupted, delayed
+    board.WheelBoard           firmware + motor + hardware + link on one timeline; power
+    robot.SimulatedRobot       four boards + exact SE(2) ground truth + fault injection
+    faults, scenario           the injectable faults and their YAML timeline
 
 Thin shell: :class:`~mecanum_drive.sim.runner.SimRunner` runs a robot on a python-can bus in a
 1 kHz thread; ``mecanum-drive sim`` is the command line.  docs/sim.md describes it all.
@@ -13,7 +16,7 @@ Thin shell: :class:`~mecanum_drive.sim.runner.SimRunner` runs a robot on a pytho
 
 from __future__ import annotations
 
-from mecanum_drive.sim.board import BoardSnapshot, BoardStats, Frame, WheelBoard
+from mecanum_drive.sim.board import BoardSnapshot, WheelBoard
 from mecanum_drive.sim.faults import (
     FAULT_TYPES,
     AddLatency,
@@ -26,6 +29,9 @@ from mecanum_drive.sim.faults import (
     SilenceFrames,
     Slip,
 )
+from mecanum_drive.sim.firmware import BoardHardware, BoardStats, Frame, WheelFirmware
+from mecanum_drive.sim.hardware import SimulatedHardware, StatusReadings
+from mecanum_drive.sim.link import CanLink
 from mecanum_drive.sim.motor import Motor, MotorParams
 from mecanum_drive.sim.robot import SimulatedRobot, TruthSample, WheelTruth
 from mecanum_drive.sim.runner import RunnerStats, SimRunner
@@ -34,8 +40,10 @@ from mecanum_drive.sim.scenario import Scenario, ScenarioEvent, load_scenario, p
 __all__ = [
     "FAULT_TYPES",
     "AddLatency",
+    "BoardHardware",
     "BoardSnapshot",
     "BoardStats",
+    "CanLink",
     "CorruptFrames",
     "Fault",
     "FaultRecord",
@@ -50,10 +58,13 @@ __all__ = [
     "ScenarioEvent",
     "SilenceFrames",
     "SimRunner",
+    "SimulatedHardware",
     "SimulatedRobot",
     "Slip",
+    "StatusReadings",
     "TruthSample",
     "WheelBoard",
+    "WheelFirmware",
     "WheelTruth",
     "load_scenario",
     "parse_scenario",

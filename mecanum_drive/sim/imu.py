@@ -13,9 +13,6 @@ from firmware_proto.codec import Codec
 from firmware_proto.counter import AliveCounter
 from firmware_proto.messages import ImuYawRate
 
-#: What the DBC's YawRate signal can carry (it saturates), rad/s.
-_YAW_RATE_LIMIT_RADPS = 16.3835
-
 
 class ImuSensor:
     """A yaw-rate gyro on the chassis.
@@ -43,6 +40,8 @@ class ImuSensor:
         self._rng = rng
         self._noise_radps = noise_radps
         self._bias_radps = bias_radps
+        # What the DBC's YawRate signal carries: the measurement saturates to it.
+        self._range_radps = codec.field_range(ImuYawRate, "yaw_rate_radps")
         self._counter = AliveCounter()
         self._origin_s = 0.0
         self._slot = 0
@@ -61,7 +60,8 @@ class ImuSensor:
         """The frame for the slot now due, measuring the true ``yaw_rate_radps`` (rad/s)."""
         noise = float(self._rng.normal(0.0, self._noise_radps)) if self._noise_radps > 0 else 0.0
         measured = yaw_rate_radps + self._bias_radps + noise
-        measured = min(max(measured, -_YAW_RATE_LIMIT_RADPS), _YAW_RATE_LIMIT_RADPS)
+        low, high = self._range_radps
+        measured = min(max(measured, low), high)
         self._slot += 1
         self.frames_sent += 1
         return self._codec.encode(

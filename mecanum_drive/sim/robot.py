@@ -32,7 +32,7 @@ from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.kinematics import MecanumKinematics
 from mecanum_drive.core.se2 import Pose2D, Twist, integrate
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
-from mecanum_drive.sim.board import Frame, WheelBoard
+from mecanum_drive.sim.board import WheelBoard
 from mecanum_drive.sim.faults import (
     AddLatency,
     CorruptFrames,
@@ -44,6 +44,7 @@ from mecanum_drive.sim.faults import (
     SilenceFrames,
     Slip,
 )
+from mecanum_drive.sim.firmware import Frame
 from mecanum_drive.sim.imu import ImuSensor
 from mecanum_drive.sim.motor import Motor, MotorParams
 from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
@@ -180,7 +181,6 @@ class SimulatedRobot:
                 bias_radps=cfg.sim.imu_bias_radps,
             )
         self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
-        self._frozen: dict[Wheel, int] = dict.fromkeys(WHEEL_ORDER, 0)
         self._fraction = np.ones(len(WHEEL_ORDER))
         #: Board angle -> ground angle of each wheel: direction times ground fraction.
         self._ground_gain = [float(d) for d in self._direction]
@@ -370,11 +370,12 @@ class SimulatedRobot:
             raise ValueError(f"time went back from {self._now_s} to {now_s}")
         while True:
             self._run_due_events()
-            if self._next_timer_s() <= self._now_s:
+            soonest = self._next_timer_s()
+            if soonest <= self._now_s:
                 self._move_to(self._now_s)  # service what is due at this very instant
+                soonest = self._next_timer_s()
             if self._now_s >= now_s:
                 return
-            soonest = self._next_timer_s()
             if soonest <= self._now_s:  # (never expected: a timer that does not move on)
                 soonest = self._now_s + self._truth_step_s
             if all(board.is_steady() for board in self._board_list):
@@ -438,8 +439,8 @@ class SimulatedRobot:
         token = object()
         end: Callable[[], None] | None = None
         if isinstance(fault, SilenceFrames):
-            board.silence(token, fault.frames)
-            end = lambda: board.unsilence(token)  # noqa: E731
+            board.link.silence(token, fault.frames)
+            end = lambda: board.link.unsilence(token)  # noqa: E731
         elif isinstance(fault, LatchFault):
             flag = FaultFlags[fault.flag.upper()]
             if fault.duration_s is None:
@@ -448,8 +449,8 @@ class SimulatedRobot:
                 board.add_fault_cause(flag)
                 end = lambda: board.remove_fault_cause(flag)  # noqa: E731
         elif isinstance(fault, FreezeEncoder):
-            self._freeze(fault.wheel, +1)
-            end = lambda: self._freeze(fault.wheel, -1)  # noqa: E731
+            board.hardware.freeze_encoder()
+            end = board.hardware.unfreeze_encoder
         elif isinstance(fault, Slip):
             self._slips[fault.wheel].append((token, fault.ground_fraction))
             self._update_fraction(fault.wheel)
@@ -461,11 +462,11 @@ class SimulatedRobot:
                 ended[0] = True
                 self._record(t_s, "end", fault)
 
-            board.corrupt(token, fault.corruption, fault.frames, fault.count, exhausted)
+            board.link.corrupt(token, fault.corruption, fault.frames, fault.count, exhausted)
 
             def end_corruption() -> None:
                 if not ended[0]:
-                    board.uncorrupt(token)
+                    board.link.uncorrupt(token)
                     ended[0] = True
                     self._record(self.now_s, "end", fault)
 
@@ -475,8 +476,8 @@ class SimulatedRobot:
         elif isinstance(fault, AddLatency):
             rx = fault.direction in ("rx", "both")
             tx = fault.direction in ("tx", "both")
-            board.add_latency(token, fault.latency_s, rx=rx, tx=tx)
-            end = lambda: board.remove_latency(token)  # noqa: E731
+            board.link.add_latency(token, fault.latency_s, rx=rx, tx=tx)
+            end = lambda: board.link.remove_latency(token)  # noqa: E731
         elif isinstance(fault, Reboot):
             board.reboot(fault.downtime_s)
             return
@@ -489,14 +490,6 @@ class SimulatedRobot:
                 self._record(t_s, "end", fault)
 
             self._push(now_s + duration, end_fault)
-
-    def _freeze(self, wheel: Wheel, delta: int) -> None:
-        self._frozen[wheel] += delta
-        motor = self._boards[wheel].motor
-        if self._frozen[wheel] > 0:
-            motor.freeze_encoder()
-        else:
-            motor.unfreeze_encoder()
 
     def _unslip(self, wheel: Wheel, token: object) -> None:
         self._slips[wheel] = [(t, f) for t, f in self._slips[wheel] if t is not token]

@@ -29,7 +29,7 @@ import can
 
 from mecanum_drive.bus.timestamps import bus_stamp_on_monotonic
 from mecanum_drive.errors import DriveError
-from mecanum_drive.sim.board import Frame
+from mecanum_drive.sim.firmware import Frame
 from mecanum_drive.sim.robot import SimulatedRobot, TruthSample
 
 log = logging.getLogger(__name__)

@@ -35,8 +35,8 @@ from firmware_proto.messages import BoardState, FaultFlags
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import DriveError
-from mecanum_drive.sim.board import Frame
 from mecanum_drive.sim.faults import SilenceFrames
+from mecanum_drive.sim.firmware import Frame
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
 from mecanum_drive.sim.scenario import parse_scenario
