@@ -7,6 +7,7 @@ built and parsed by hand from the DBC layout (tests/sim/test_sim_frames.py), not
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ from test_sim_frames import (
     Feedback,
     Status,
     board_control,
+    codec_with,
     estop,
     is_feedback,
     is_status,
@@ -34,7 +36,7 @@ from test_sim_frames import (
     wheel_command,
 )
 
-from firmware_proto.codec import default_codec
+from firmware_proto.codec import Codec, default_codec
 from firmware_proto.messages import FaultFlags
 from mecanum_drive.config import FirmwareConfig
 from mecanum_drive.sim.board import WheelBoard
@@ -64,6 +66,7 @@ class Bench:
         accel: float = 1e4,
         cpr: float = CPR,
         fw: FirmwareConfig = FW,
+        codec: Codec | None = None,
     ) -> None:
         params = MotorParams(
             time_constant_s=tau_s,
@@ -75,7 +78,7 @@ class Bench:
             NODE,
             Motor(params, np.random.default_rng(0)),
             fw,
-            default_codec(),
+            codec or default_codec(),
             np.random.default_rng(1),
             feedback_jitter_s=jitter_s,
             max_speed_radps=max_speed,
@@ -440,6 +443,29 @@ def test_board_ignores_frames_of_other_nodes_and_types() -> None:
     bench.send(0.03, (0x040 + NODE, bytes(8)))  # someone else's feedback frame on our id
     assert bench.board.target_radps == 0.0
     assert bench.board.stats.rejected_frames == 0
+
+
+def test_board_saturates_speed_and_current_to_the_ranges_of_its_dbc(tmp_path: Path) -> None:
+    # The ranges come from the DBC: narrowed there (feedback speed +-20 rad/s, motor current
+    # -16..15.75 A), a 25 rad/s wheel and an over-current read at the new ends.
+    codec = codec_with(
+        tmp_path,
+        {'[-32.767|32.767] "rad/s" Host': '[-20|20] "rad/s" Host', "[-32|31.75]": "[-16|15.75]"},
+    )
+    bench = Bench(codec=codec)
+    bench.arm(0.0)
+    for k in range(60):
+        speed = 25.0 if k < 30 else -25.0
+        bench.send(0.001 + 0.01 * k, wheel_command(NODE, speed, counter=k))
+        if k == 29:
+            assert bench.board.motor.velocity_radps > 24.9
+            assert bench.feedback[-1][1].velocity_radps == 20.0
+    bench.run(0.6)
+    assert bench.board.motor.velocity_radps < -24.9
+    assert bench.feedback[-1][1].velocity_radps == -20.0
+    bench.board.add_fault_cause(FaultFlags.OVER_CURRENT)
+    bench.run(0.7)
+    assert bench.last_status().motor_current_a == 15.75
 
 
 def test_board_feedback_jitter_delays_but_keeps_the_phase() -> None:

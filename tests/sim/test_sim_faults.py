@@ -221,6 +221,19 @@ def test_fault_freeze_encoder_holds_position_and_reads_zero_speed(cfg: RobotConf
     assert truth.angle_rad * cfg.wheels[FL].direction > 0.0
 
 
+def test_fault_overlapping_freezes_hold_the_encoder_until_the_last_ends(cfg: RobotConfig) -> None:
+    bus = Bus(cfg)
+    inject_at(bus, 0.195, FreezeEncoder(FL, duration_s=0.3))  # to 0.495
+    inject_at(bus, 0.295, FreezeEncoder(FL, duration_s=0.4))  # to 0.695
+    bus.run(1.0)
+    positions = {
+        round(t, 3): parse_feedback(i, d).position_counts for t, i, d in bus.of(FL, "feedback")
+    }
+    held = positions[0.2]
+    assert all(positions[round(0.2 + 0.01 * k, 3)] == held for k in range(50))  # to 0.69
+    assert positions[0.7] != held
+
+
 def test_fault_corrupt_crc_for_a_count(cfg: RobotConfig) -> None:
     bus = Bus(cfg)
     inject_at(bus, 0.195, CorruptFrames(FL, corruption="crc", frames="feedback", count=3))

@@ -9,10 +9,13 @@ The tests at the bottom check these helpers against the real codec, byte for byt
 from __future__ import annotations
 
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
+from firmware_proto.codec import DEFAULT_DBC, Codec
 from firmware_proto.crc import frame_crc
 
 ESTOP_ID = 0x000
@@ -209,3 +212,14 @@ def test_sim_frames_imu_helper_matches_the_codec() -> None:
     counter, valid, yaw_rate = parse_imu(*frame)
     assert (counter, valid) == (9, True)
     assert yaw_rate == pytest.approx(-1.2345, abs=0.00025)
+
+
+def codec_with(tmp_path: Path, replacements: Mapping[str, str]) -> Codec:
+    """A codec of the packaged DBC with some of its text replaced (e.g. a signal's range)."""
+    text = DEFAULT_DBC.read_text(encoding="utf-8")
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    path = tmp_path / "variant.dbc"
+    path.write_text(text, encoding="utf-8")
+    return Codec.from_dbc(path)

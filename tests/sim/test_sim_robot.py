@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from test_sim_frames import (
     ARM,
     IMU_YAW_RATE_ID,
     board_control,
+    codec_with,
     is_feedback,
     parse_feedback,
     parse_imu,
@@ -325,6 +327,23 @@ def test_robot_imu_measures_the_true_yaw_rate_plus_bias(cfg: RobotConfig) -> Non
     assert all(valid for _, (_, valid, _) in imu)
     assert imu[-1][1][2] == pytest.approx(robot.truth().twist.wz + 0.05, abs=0.00025)
     assert imu[0][1][2] == pytest.approx(0.05, abs=0.00025)  # at rest: the bias alone
+
+
+def test_robot_imu_saturates_to_the_range_of_its_dbc(cfg: RobotConfig, tmp_path: Path) -> None:
+    # The range comes from the DBC: narrowed there to +-0.5 rad/s, a 1 rad/s turn reads 0.5.
+    codec = codec_with(tmp_path, {"[-16.3835|16.3835]": "[-0.5|0.5]"})
+    fw = dataclasses.replace(cfg.firmware, imu_period_s=0.005)
+    sim = dataclasses.replace(cfg.sim, imu_noise_radps=0.0)
+    cfg = cfg.replace(firmware=fw, sim=sim)
+    for sign in (1.0, -1.0):
+        robot = SimulatedRobot(cfg, codec=codec)
+        host = Host(robot, cfg)
+        host.arm_all(0.001)
+        host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.0, 0.0, sign * 1.0))
+        host.run(0.6)
+        assert robot.truth().twist.wz == pytest.approx(sign * 1.0, abs=1e-3)
+        imu = [parse_imu(i, d) for _, i, d in host.frames if i == IMU_YAW_RATE_ID]
+        assert imu[-1][2] == sign * 0.5
 
 
 def test_robot_has_no_imu_unless_configured(cfg: RobotConfig) -> None:
