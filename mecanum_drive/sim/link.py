@@ -75,10 +75,7 @@ class CanLink:
 
     def sent_by(self, now_s: float) -> list[Frame]:
         """The frames that reach the bus by ``now_s``, in order (taken from the queue)."""
-        out: list[Frame] = []
-        while self._outbox and self._outbox[0][0] <= now_s + TIME_EPS_S:
-            out.append(self._outbox.popleft()[1])
-        return out
+        return _take_due(self._outbox, now_s)
 
     def next_release_s(self) -> float:
         """When the next frame sent reaches the bus, s (inf: none queued)."""
@@ -95,10 +92,7 @@ class CanLink:
 
     def received_by(self, now_s: float) -> list[Frame]:
         """The delayed frames that reach the firmware by ``now_s``, in order (taken)."""
-        out: list[Frame] = []
-        while self._inbox and self._inbox[0][0] <= now_s + TIME_EPS_S:
-            out.append(self._inbox.popleft()[1])
-        return out
+        return _take_due(self._inbox, now_s)
 
     def next_arrival_s(self) -> float:
         """When the next delayed frame reaches the firmware, s (inf: none queued)."""
@@ -171,3 +165,10 @@ class CanLink:
 
 def _latency(entries: list[tuple[object, float]]) -> float:
     return max((v for _, v in entries), default=0.0)
+
+
+def _take_due(queue: deque[tuple[float, Frame]], now_s: float) -> list[Frame]:
+    out: list[Frame] = []
+    while queue and queue[0][0] <= now_s + TIME_EPS_S:
+        out.append(queue.popleft()[1])
+    return out
