@@ -1,8 +1,10 @@
 """The CAN implementation of the hardware port, over any python-can bus.
 
 A reader thread of its own (not python-can's Notifier, whose thread dies on the first exception
-from ``recv``: python-can #1039, #1667) receives, decodes and keeps the newest sample per board.
-Every per-frame problem is counted and never stops the reader; the reader's heartbeat lets the
+from ``recv``: python-can #1039, #1667) receives and hands every frame to the one receive path,
+:class:`~mecanum_drive.bus.receiver.FrameReceiver` (decode, node to wheel, alive counters, newest
+sample per board; the replay uses the same).  Every per-frame problem is counted and never stops
+the reader; the reader's heartbeat lets the
 loop detect a dead or hung receive path.  Sends are non-blocking: a full kernel queue (ENOBUFS) or
 a link error drops the frame and counts it, because a queued stale motor command is worse than
 none.  Kernel-side id filters (``can_filters``) keep other traffic off this process's CPU on
@@ -14,59 +16,23 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import defaultdict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import can
 
 from firmware_proto.codec import Codec, default_codec
-from firmware_proto.counter import AliveCounterChecker, CounterStatus
-from firmware_proto.errors import ProtocolError
-from firmware_proto.messages import ImuYawRate, Message, WheelFeedback, WheelStatus
-from mecanum_drive.bus.port import (
-    FeedbackSample,
-    ImuSample,
-    LinkStats,
-    RxSnapshot,
-    StatusSample,
-)
+from firmware_proto.messages import Message
+from mecanum_drive.bus.port import RxSnapshot
+from mecanum_drive.bus.receiver import RECEIVED_MESSAGES, FrameReceiver, TxCounters
 from mecanum_drive.bus.timestamps import bus_stamp_on_monotonic
 from mecanum_drive.config import CanConfig, RobotConfig
-from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.core.wheels import WHEEL_ORDER
 from mecanum_drive.errors import DriveError
 from mecanum_drive.throttle import ThrottledLogger
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(slots=True)
-class _RxCounters:
-    """Receive-side counters; written by the reader thread only."""
-
-    frames_received: int = 0
-    frames_ignored: int = 0
-    counter_repeats: int = 0
-    counter_skips: int = 0
-    error_frames: int = 0
-    receive_errors: int = 0
-    reader_stamped: int = 0
-    bus_off: bool = False
-    last_error: str | None = None
-
-
-@dataclass(slots=True)
-class _TxCounters:
-    """Send-side counters; written by the sending (loop) thread only."""
-
-    frames_sent: int = 0
-    send_errors: int = 0
-    last_error: str | None = None
-
-
-#: SocketCAN error-frame class bits in the arbitration id (linux/can/error.h).
-CAN_ERR_BUSOFF = 0x40
-CAN_ERR_RESTARTED = 0x100
 #: How long one ``recv`` waits; bounds how stale the heartbeat gets on a quiet bus.
 RECV_TIMEOUT_S = 0.02
 #: A gap this long between two of the reader's wake-ups logs a warning (throttled), s.
@@ -92,6 +58,20 @@ def open_bus(
             f"cannot open CAN bus interface={can_cfg.interface!r} "
             f"channel={can_cfg.channel!r}: {exc}"
         ) from exc
+
+
+def open_drive_bus(cfg: RobotConfig, *, codec: Codec | None = None) -> can.BusABC:
+    """Open the configured bus with kernel-side filters for exactly the frames the receiver
+    uses (:data:`~mecanum_drive.bus.receiver.RECEIVED_MESSAGES`): feedback and status of the
+    configured boards, and the chassis IMU's yaw rate.
+
+    :raises DriveError: the bus cannot be opened.
+    """
+    codec = codec or default_codec()
+    nodes = [cfg.wheels[w].node_id for w in WHEEL_ORDER]
+    # Named, not the codec's default (what a WheelBoard sends): the IMU is another sender.
+    filters = codec.receive_filters(nodes, RECEIVED_MESSAGES)
+    return open_bus(cfg.can, receive_filters=filters)
 
 
 class CanDriveHardware:
@@ -128,20 +108,12 @@ class CanDriveHardware:
         self._wall_clock = wall_clock
         self._owns_bus = owns_bus
         self._on_frame = on_frame
-        self._wheel_of_node = {cfg.wheels[w].node_id: w for w in WHEEL_ORDER}
-        self._feedback: dict[Wheel, FeedbackSample] = {}
-        self._status: dict[Wheel, StatusSample] = {}
-        self._imu: ImuSample | None = None
-        self._checkers: defaultdict[tuple[type, Wheel | None], AliveCounterChecker] = defaultdict(
-            AliveCounterChecker
-        )
-        self._rx = _RxCounters()
-        self._tx = _TxCounters()
-        self._decode_errors: dict[str, int] = {}
+        self._recv_log = ThrottledLogger(log, interval_s=5.0)
+        self._receiver = FrameReceiver(cfg, codec=self._codec, log=self._recv_log)
+        self._tx = TxCounters()
         self._heartbeat_s = clock()
         self._running = threading.Event()
         self._send_log = ThrottledLogger(log, interval_s=5.0)
-        self._recv_log = ThrottledLogger(log, interval_s=5.0)
         self._stall_log = ThrottledLogger(log, interval_s=5.0)
         self._running.set()
         self._thread = threading.Thread(target=self._reader, name="mecanum-can-rx", daemon=True)
@@ -156,24 +128,22 @@ class CanDriveHardware:
         on_frame: Callable[[can.Message], None] | None = None,
     ) -> CanDriveHardware:
         """Open the configured bus with kernel-side filters for exactly the frames the host
-        needs (feedback, status, IMU of the configured boards) and start receiving.
+        needs (:func:`open_drive_bus`) and start receiving.
 
         :raises DriveError: the bus cannot be opened.
         """
         codec = codec or default_codec()
-        filters = codec.receive_filters([cfg.wheels[w].node_id for w in WHEEL_ORDER])
-        bus = open_bus(cfg.can, receive_filters=filters)
-        return cls(bus, cfg, codec=codec, on_frame=on_frame)
+        return cls(open_drive_bus(cfg, codec=codec), cfg, codec=codec, on_frame=on_frame)
 
     # -- receive ---------------------------------------------------------------------------------
 
     def _reader(self) -> None:
+        receiver = self._receiver
         while self._running.is_set():
             try:
                 msg = self._bus.recv(timeout=RECV_TIMEOUT_S)
             except Exception as exc:  # a dead link must not kill the receiver
-                self._rx.receive_errors += 1
-                self._rx.last_error = f"receive: {exc}"
+                receiver.count_receive_error(f"receive: {exc}")
                 self._recv_log.warning("receive error (%s): %s", type(exc).__name__, exc)
                 time.sleep(RECV_TIMEOUT_S)
                 self._heartbeat_s = self._clock()
@@ -188,85 +158,18 @@ class CanDriveHardware:
             if msg is None:
                 continue
             try:
-                self._handle(msg, now)
+                if self._on_frame is not None:
+                    self._on_frame(msg)
+                receiver.receive(msg, now, self._bus_stamp(msg, now))
             except Exception as exc:  # never let one frame kill the receiver
-                self._count_decode_error(f"internal:{type(exc).__name__}")
+                receiver.count_decode_error(f"internal:{type(exc).__name__}")
                 self._recv_log.exception("error handling frame 0x%03x", msg.arbitration_id)
 
     def _bus_stamp(self, msg: can.Message, now: float) -> float | None:
         """The frame's receive time on ``clock`` from the bus's timestamp, where plausible."""
-        if self._wall_clock is not None:
-            stamp = bus_stamp_on_monotonic(msg.timestamp, now, self._wall_clock())
-            if stamp is not None:
-                return stamp
-        self._rx.reader_stamped += 1
-        return None
-
-    def _count_decode_error(self, kind: str) -> None:
-        self._decode_errors[kind] = self._decode_errors.get(kind, 0) + 1
-
-    def _handle(self, msg: can.Message, now: float) -> None:
-        if self._on_frame is not None:
-            self._on_frame(msg)
-        rx = self._rx
-        if msg.is_error_frame:
-            if msg.arbitration_id & CAN_ERR_BUSOFF:
-                rx.bus_off = True
-            if msg.arbitration_id & CAN_ERR_RESTARTED:
-                rx.bus_off = False
-            rx.error_frames += 1
-            rx.last_error = f"error frame 0x{msg.arbitration_id:x}"
-            self._recv_log.warning("CAN error frame id=0x%x", msg.arbitration_id)
-            return
-        rx.frames_received += 1
-        if msg.is_extended_id or msg.is_remote_frame:
-            rx.frames_ignored += 1
-            return
-        try:
-            decoded = self._codec.decode(msg.arbitration_id, bytes(msg.data))
-        except ProtocolError as exc:
-            self._count_decode_error(type(exc).__name__)
-            self._recv_log.warning("dropped frame 0x%03x: %s", msg.arbitration_id, exc)
-            return
-        if isinstance(decoded, WheelFeedback):
-            wheel = self._wheel_of_node.get(decoded.node_id)
-            if wheel is None:
-                self._ignore()
-                return
-            if self._counter_ok(WheelFeedback, wheel, decoded.counter):
-                self._feedback[wheel] = FeedbackSample(
-                    decoded.position_counts,
-                    decoded.velocity_radps,
-                    decoded.flags,
-                    decoded.counter,
-                    now,
-                    self._bus_stamp(msg, now),
-                )
-        elif isinstance(decoded, WheelStatus):
-            wheel = self._wheel_of_node.get(decoded.node_id)
-            if wheel is None:
-                self._ignore()
-                return
-            if self._counter_ok(WheelStatus, wheel, decoded.counter):
-                self._status[wheel] = StatusSample(decoded, now)
-        elif isinstance(decoded, ImuYawRate):
-            if self._counter_ok(ImuYawRate, None, decoded.counter):
-                self._imu = ImuSample(decoded.yaw_rate_radps, decoded.valid, now)
-        else:
-            self._ignore()  # host-to-board traffic (another host, or our own echo)
-
-    def _ignore(self) -> None:
-        self._rx.frames_ignored += 1
-
-    def _counter_ok(self, kind: type, wheel: Wheel | None, counter: int) -> bool:
-        """Classify the alive counter; a repeated counter means a stuck sender: drop it."""
-        result = self._checkers[(kind, wheel)].check(counter)
-        if result.status is CounterStatus.REPEATED:
-            self._rx.counter_repeats += 1
-            return False
-        if result.status is CounterStatus.SKIPPED:
-            self._rx.counter_skips += result.skipped
-        return True
+        if self._wall_clock is None:
+            return None
+        return bus_stamp_on_monotonic(msg.timestamp, now, self._wall_clock())
 
     # -- port ------------------------------------------------------------------------------------
 
@@ -298,26 +201,7 @@ class CanDriveHardware:
 
     def snapshot(self) -> RxSnapshot:
         """See :meth:`mecanum_drive.bus.port.DriveHardware.snapshot`."""
-        return RxSnapshot(
-            feedback=dict(self._feedback),
-            status=dict(self._status),
-            imu=self._imu,
-            receiver_heartbeat_s=self._heartbeat_s,
-            stats=LinkStats(
-                frames_sent=self._tx.frames_sent,
-                send_errors=self._tx.send_errors,
-                frames_received=self._rx.frames_received,
-                frames_ignored=self._rx.frames_ignored,
-                decode_errors=dict(self._decode_errors),
-                counter_repeats=self._rx.counter_repeats,
-                counter_skips=self._rx.counter_skips,
-                error_frames=self._rx.error_frames,
-                receive_errors=self._rx.receive_errors,
-                reader_stamped_frames=self._rx.reader_stamped,
-                bus_off=self._rx.bus_off,
-                last_error=self._tx.last_error or self._rx.last_error,
-            ),
-        )
+        return self._receiver.snapshot(self._heartbeat_s, self._tx)
 
     def reader_alive(self) -> bool:
         """True while the reader thread runs."""

@@ -1,0 +1,215 @@
+"""The receive path, once: CAN frames in, the newest sample per board and the link counters out.
+
+:class:`FrameReceiver` is what both sides of the hardware port share: the live port
+(:class:`~mecanum_drive.bus.can_port.CanDriveHardware`) hands it every frame its reader thread
+gets, the replay (:class:`~mecanum_drive.bus.replay.ReplayHardware`) every received frame of a
+recording.  It decodes (:mod:`firmware_proto.codec`), maps the node id to the configured wheel,
+applies the alive-counter rule (a repeated counter is a stuck sender: dropped and counted; skipped
+counters are counted, the frame kept), keeps the newest feedback, status and IMU sample, and
+counts error frames, ignored and refused frames.  It has no clock and no thread: the caller
+says when each frame was read (and, where it knows, when it was on the bus).
+
+Threading: one thread calls :meth:`FrameReceiver.receive`; another may call
+:meth:`FrameReceiver.snapshot`, which copies the dicts (each copy is atomic under the GIL) and
+never sees a half-built sample (samples are immutable).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import defaultdict
+from dataclasses import dataclass
+
+import can
+
+from firmware_proto.codec import Codec, default_codec
+from firmware_proto.counter import AliveCounterChecker, CounterStatus
+from firmware_proto.errors import ProtocolError
+from firmware_proto.messages import ImuYawRate, WheelFeedback, WheelStatus
+from mecanum_drive.bus.port import FeedbackSample, ImuSample, LinkStats, RxSnapshot, StatusSample
+from mecanum_drive.config import RobotConfig
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.throttle import ThrottledLogger
+
+#: The messages the receiver uses, the kernel id filters' list (``Codec.receive_filters``).
+RECEIVED_MESSAGES = (WheelFeedback, WheelStatus, ImuYawRate)
+#: SocketCAN error-frame class bits in the arbitration id (linux/can/error.h).
+CAN_ERR_BUSOFF = 0x40
+CAN_ERR_RESTARTED = 0x100
+
+
+class FrameKind(enum.Enum):
+    """What :meth:`FrameReceiver.receive` made of one frame."""
+
+    FEEDBACK = "feedback"  # WheelFeedback of a configured board (kept unless its counter repeats)
+    STATUS = "status"  # WheelStatus of a configured board (likewise)
+    IMU = "imu"  # ImuYawRate (likewise)
+    ERROR_FRAME = "error_frame"  # a CAN error frame
+    UNKNOWN_NODE = "unknown_node"  # a board frame from a node id no wheel is configured with
+    REFUSED = "refused"  # the codec refused it (unknown id, length, CRC, range)
+    IGNORED = "ignored"  # extended or remote frames; host-to-board traffic
+
+
+@dataclass(slots=True)
+class TxCounters:
+    """Send-side counters of a port; written by the sending (loop) thread only."""
+
+    frames_sent: int = 0
+    send_errors: int = 0
+    last_error: str | None = None
+
+
+@dataclass(slots=True)
+class _RxCounters:
+    """Receive-side counters; written by the receiving thread only."""
+
+    frames_received: int = 0
+    frames_ignored: int = 0
+    counter_repeats: int = 0
+    counter_skips: int = 0
+    error_frames: int = 0
+    receive_errors: int = 0
+    reader_stamped: int = 0
+    bus_off: bool = False
+    last_error: str | None = None
+
+
+class FrameReceiver:
+    """Frames -> newest sample per board and the receive counters (see the module docstring).
+
+    :param cfg: the robot configuration (which node id is which wheel).
+    :param codec: the frame codec (default: the DBC's).
+    :param log: where dropped and error frames are reported (throttled); None: counted only.
+    """
+
+    def __init__(
+        self,
+        cfg: RobotConfig,
+        *,
+        codec: Codec | None = None,
+        log: ThrottledLogger | None = None,
+    ) -> None:
+        self._codec = codec or default_codec()
+        self._log = log
+        self._wheel_of_node = {cfg.wheels[w].node_id: w for w in WHEEL_ORDER}
+        self._feedback: dict[Wheel, FeedbackSample] = {}
+        self._status: dict[Wheel, StatusSample] = {}
+        self._imu: ImuSample | None = None
+        # One counter stream per message type and sender (the IMU has one sender, no wheel).
+        self._checkers: defaultdict[tuple[type, Wheel | None], AliveCounterChecker] = defaultdict(
+            AliveCounterChecker
+        )
+        self._rx = _RxCounters()
+        self._decode_errors: dict[str, int] = {}
+
+    def receive(
+        self, msg: can.Message, now_s: float, bus_stamp_s: float | None = None
+    ) -> FrameKind:
+        """Take one frame.  Never raises for a frame's content: a bad one is counted.
+
+        :param now_s: when the frame was read, on the clock the port's staleness is measured on.
+        :param bus_stamp_s: when the frame was on the bus, on the same clock, or None when
+            unknown (the feedback sample is then timed ``now_s``, and counted in
+            ``LinkStats.reader_stamped_frames``).
+        """
+        rx = self._rx
+        if msg.is_error_frame:
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                rx.bus_off = True
+            if msg.arbitration_id & CAN_ERR_RESTARTED:
+                rx.bus_off = False
+            rx.error_frames += 1
+            rx.last_error = f"error frame 0x{msg.arbitration_id:x}"
+            if self._log is not None:
+                self._log.warning("CAN error frame id=0x%x", msg.arbitration_id)
+            return FrameKind.ERROR_FRAME
+        rx.frames_received += 1
+        if msg.is_extended_id or msg.is_remote_frame:
+            rx.frames_ignored += 1
+            return FrameKind.IGNORED
+        try:
+            decoded = self._codec.decode(msg.arbitration_id, bytes(msg.data))
+        except ProtocolError as exc:
+            self.count_decode_error(type(exc).__name__)
+            if self._log is not None:
+                self._log.warning("dropped frame 0x%03x: %s", msg.arbitration_id, exc)
+            return FrameKind.REFUSED
+        if isinstance(decoded, WheelFeedback):
+            wheel = self._wheel_of_node.get(decoded.node_id)
+            if wheel is None:
+                rx.frames_ignored += 1
+                return FrameKind.UNKNOWN_NODE
+            if self._counter_ok(WheelFeedback, wheel, decoded.counter):
+                if bus_stamp_s is None:
+                    rx.reader_stamped += 1
+                self._feedback[wheel] = FeedbackSample(
+                    decoded.position_counts,
+                    decoded.velocity_radps,
+                    decoded.flags,
+                    decoded.counter,
+                    now_s,
+                    bus_stamp_s,
+                )
+            return FrameKind.FEEDBACK
+        if isinstance(decoded, WheelStatus):
+            wheel = self._wheel_of_node.get(decoded.node_id)
+            if wheel is None:
+                rx.frames_ignored += 1
+                return FrameKind.UNKNOWN_NODE
+            if self._counter_ok(WheelStatus, wheel, decoded.counter):
+                self._status[wheel] = StatusSample(decoded, now_s)
+            return FrameKind.STATUS
+        if isinstance(decoded, ImuYawRate):
+            if self._counter_ok(ImuYawRate, None, decoded.counter):
+                self._imu = ImuSample(decoded.yaw_rate_radps, decoded.valid, now_s)
+            return FrameKind.IMU
+        rx.frames_ignored += 1  # host-to-board traffic (another host, or our own echo)
+        return FrameKind.IGNORED
+
+    def count_decode_error(self, kind: str) -> None:
+        """Count a frame that could not be used, under ``kind`` (``LinkStats.decode_errors``);
+        the live port also counts its own failures handling a frame here (``internal:...``)."""
+        self._decode_errors[kind] = self._decode_errors.get(kind, 0) + 1
+
+    def count_receive_error(self, text: str) -> None:
+        """Count a failed receive of the bus itself (``LinkStats.receive_errors``)."""
+        self._rx.receive_errors += 1
+        self._rx.last_error = text
+
+    def _counter_ok(self, kind: type, wheel: Wheel | None, counter: int) -> bool:
+        """Classify the alive counter; a repeated counter means a stuck sender: drop it."""
+        result = self._checkers[(kind, wheel)].check(counter)
+        if result.status is CounterStatus.REPEATED:
+            self._rx.counter_repeats += 1
+            return False
+        if result.status is CounterStatus.SKIPPED:
+            self._rx.counter_skips += result.skipped
+        return True
+
+    def snapshot(self, receiver_heartbeat_s: float, tx: TxCounters) -> RxSnapshot:
+        """Everything received so far, with the port's send counters and heartbeat.
+
+        :param receiver_heartbeat_s: when the port's receiver last completed a wait.
+        :param tx: the port's send counters; their last error wins over a receive error.
+        """
+        rx = self._rx
+        return RxSnapshot(
+            feedback=dict(self._feedback),
+            status=dict(self._status),
+            imu=self._imu,
+            receiver_heartbeat_s=receiver_heartbeat_s,
+            stats=LinkStats(
+                frames_sent=tx.frames_sent,
+                send_errors=tx.send_errors,
+                frames_received=rx.frames_received,
+                frames_ignored=rx.frames_ignored,
+                decode_errors=dict(self._decode_errors),
+                counter_repeats=rx.counter_repeats,
+                counter_skips=rx.counter_skips,
+                error_frames=rx.error_frames,
+                receive_errors=rx.receive_errors,
+                reader_stamped_frames=rx.reader_stamped,
+                bus_off=rx.bus_off,
+                last_error=tx.last_error or rx.last_error,
+            ),
+        )
