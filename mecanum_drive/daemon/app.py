@@ -7,9 +7,11 @@ Start-up order (each step needs the one before; each is undone in reverse by ``s
 2. with ``simulate``, the simulated firmware on python-can's ``virtual`` bus (a channel name
    unique to this process), in this process;
 3. the traffic recorder (``--record``);
-4. the bus and :class:`~mecanum_drive.bus.can_port.CanDriveHardware` (kernel id filters);
-5. the odometry (:class:`~mecanum_drive.odometry.feed.OdometryFeed`, a cycle observer)
-   and the control loop, until it runs cycles;
+4. the bus (kernel id filters) and the drive wired on it
+   (:func:`~mecanum_drive.runtime.drive.build_drive`: the hardware port
+   :class:`~mecanum_drive.bus.can_port.CanDriveHardware`, the odometry
+   :class:`~mecanum_drive.odometry.feed.OdometryFeed` as the control loop's cycle observer);
+5. the control loop, until it runs cycles;
 6. the socket server's thread; then ``READY=1`` to systemd.
 
 The main thread then supervises: it pets the systemd watchdog at half ``WATCHDOG_USEC`` only
@@ -50,6 +52,7 @@ from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
 if TYPE_CHECKING:
     from mecanum_drive.bus.can_port import CanDriveHardware
     from mecanum_drive.bus.recording import TrafficRecorder
+    from mecanum_drive.runtime.drive import Drive
     from mecanum_drive.runtime.loop import DriveLoop
     from mecanum_drive.sim.runner import SimRunner
 
@@ -206,6 +209,7 @@ class Daemon:
         self.signals_received: list[int] = []
         self.sim: SimRunner | None = None
         self.recorder: TrafficRecorder | None = None
+        self.drive: Drive[CanDriveHardware] | None = None
         self.hardware: CanDriveHardware | None = None
         self.odometry: OdometryFeed | None = None
         self.loop: DriveLoop | None = None
@@ -270,9 +274,8 @@ class Daemon:
 
     def startup(self) -> None:
         """Bring everything up, in the order of the module docstring."""
-        from mecanum_drive.bus.can_port import CanDriveHardware
-        from mecanum_drive.odometry.estimator import Odometry
-        from mecanum_drive.runtime.loop import DriveLoop
+        from mecanum_drive.bus.can_port import open_drive_bus
+        from mecanum_drive.runtime.drive import build_drive
 
         cfg = self.cfg
         self._switch_interval = sys.getswitchinterval()
@@ -297,12 +300,12 @@ class Daemon:
 
             self.recorder = TrafficRecorder(self.settings.record, channel=cfg.can.channel)
             log.info("recording CAN traffic to %s", self.settings.record)
-        # 4. Bus and hardware port.
-        self.hardware = CanDriveHardware.open(cfg, on_frame=self.recorder)
-        # 5. Odometry and control loop.
-        self.odometry = OdometryFeed(Odometry.from_config(cfg))
-        self.loop = DriveLoop(cfg, self.hardware, observers=(self.odometry,))
-        self.loop.start()
+        # 4. The bus and the drive on it: hardware port, odometry feed, control loop.
+        drive = build_drive(cfg, open_drive_bus(cfg), on_frame=self.recorder)
+        self.drive = drive
+        self.hardware, self.odometry, self.loop = drive.hardware, drive.odometry, drive.loop
+        # 5. The control loop runs.
+        drive.start()
         self._wait_for_cycles()
         # 6. Clients.
         backend = DaemonBackend(cfg, self.loop, self.odometry, self.sim)
@@ -396,11 +399,9 @@ class Daemon:
         steps: list[tuple[str, Any]] = [
             ("socket server", self.server.stop if self.server else None),
             ("socket", self._close_unserved_socket if self._bound else None),
-            ("control loop", self.loop.stop if self.loop else None),
-            (
-                "hardware",
-                self.hardware.close if self.hardware is not None and self.loop is None else None,
-            ),
+            # The drive's safe stop: zero, DISARM, the port and bus closed (build_drive
+            # closes them itself when it fails, so there is nothing half-built to close).
+            ("control loop", self.drive.stop if self.drive else None),
             ("recorder", self.recorder.close if self.recorder else None),
             ("simulator", self.sim.stop if self.sim else None),
         ]

@@ -13,7 +13,6 @@ an implementation needs no lock of its own for that split.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -24,10 +23,8 @@ from mecanum_drive.core.se2 import Pose2D, Twist
 from mecanum_drive.errors import DriveError
 
 if TYPE_CHECKING:
-    from mecanum_drive.bus.port import RxSnapshot
-    from mecanum_drive.command.controller import CycleResult
-    from mecanum_drive.odometry.estimator import Odometry
-    from mecanum_drive.runtime.loop import DriveLoop
+    from mecanum_drive.bus.can_port import CanDriveHardware
+    from mecanum_drive.runtime.drive import Drive
     from mecanum_drive.sim.runner import SimRunner
 
 
@@ -84,38 +81,11 @@ class DriveSession(Protocol):
 # --------------------------------------------------------------------------------------------
 
 
-class _OdometryObserver:
-    """Feeds the loop's wheel feedback to the odometry (in the loop thread) under a lock."""
-
-    def __init__(self, odometry: Odometry) -> None:
-        self._odometry = odometry
-        self._lock = threading.Lock()
-
-    def __call__(self, now_s: float, result: CycleResult, snap: RxSnapshot) -> None:
-        samples = {
-            wheel: (fb.position_counts, fb.velocity_radps, fb.sample_s)
-            for wheel, fb in snap.feedback.items()
-        }
-        with self._lock:
-            self._odometry.update(now_s, samples)
-
-    def to_dict(self) -> dict[str, Any]:
-        with self._lock:
-            snap = self._odometry.snapshot()
-        return {
-            "initialized": snap.initialized,
-            "stamp_s": snap.stamp_s,
-            "pose": {"x": snap.pose.x, "y": snap.pose.y, "theta": snap.pose.theta},
-            "twist": {"vx": snap.twist.vx, "vy": snap.twist.vy, "wz": snap.twist.wz},
-        }
-
-    def reset(self) -> None:
-        with self._lock:
-            self._odometry.reset(Pose2D.origin())
-
-
 class DirectSession:
-    """The jog's own control loop and odometry on the configured bus (``--direct``).
+    """The jog's own control loop and odometry on the configured bus (``--direct``), wired as
+    the daemon wires them (:func:`~mecanum_drive.runtime.drive.build_drive`); its status is the
+    daemon's: ``HealthSnapshot.to_dict()`` plus ``odometry`` as the socket API publishes it
+    (:func:`~mecanum_drive.odometry.feed.odometry_to_dict`).
 
     With ``simulate`` the bus is a private python-can ``virtual`` channel with the simulated
     firmware in this process (``--direct --simulate``: the jog without any hardware).
@@ -127,9 +97,8 @@ class DirectSession:
         import dataclasses
         import os
 
-        from mecanum_drive.bus.can_port import CanDriveHardware, open_bus
-        from mecanum_drive.odometry.estimator import Odometry
-        from mecanum_drive.runtime.loop import DriveLoop
+        from mecanum_drive.bus.can_port import open_drive_bus
+        from mecanum_drive.runtime.drive import build_drive
 
         self._runner: SimRunner | None = None
         if simulate:
@@ -147,15 +116,14 @@ class DirectSession:
             f"{cfg.can.interface}:{cfg.can.channel}"
         )
         try:
-            bus = open_bus(cfg.can)
-        except DriveError:
+            self._drive: Drive[CanDriveHardware] = build_drive(
+                cfg, open_drive_bus(cfg), realtime=False
+            )
+            self._drive.start()
+        except BaseException:
             self._stop_runner()
             raise
-        self._observer = _OdometryObserver(Odometry.from_config(cfg))
-        self._loop: DriveLoop = DriveLoop(
-            cfg, CanDriveHardware(bus, cfg), observers=(self._observer,), realtime=False
-        )
-        self._loop.start()
+        self._loop = self._drive.loop
 
     def _stop_runner(self) -> None:
         if self._runner is not None:
@@ -187,17 +155,20 @@ class DirectSession:
         self._loop.request(Request.CLEAR_FAULTS)
 
     def reset_odometry(self) -> None:
-        self._observer.reset()
+        """Re-anchor the pose at the origin at the next control cycle (as the daemon does)."""
+        self._drive.odometry.request_reset(Pose2D.origin())
 
     def status(self) -> dict[str, Any]:
+        from mecanum_drive.odometry.feed import odometry_to_dict
+
         status = self._loop.health().to_dict()
-        status["odometry"] = self._observer.to_dict()
+        status["odometry"] = odometry_to_dict(self._drive.odometry.snapshot())
         return status
 
     def close(self) -> None:
-        """The loop's safe shutdown (zero, DISARM, close the bus), then the simulator."""
+        """The drive's safe stop (zero, DISARM, close the bus), then the simulator."""
         try:
-            self._loop.stop()
+            self._drive.stop()
         finally:
             self._stop_runner()
 
