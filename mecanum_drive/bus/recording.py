@@ -1,4 +1,4 @@
-"""CAN traffic recording (``run --record FILE``) and the offline odometry replay (``replay``).
+"""CAN traffic recording (``run --record FILE``) and reading a recording back (``replay FILE``).
 
 Recording: :class:`TrafficRecorder` is the ``on_frame`` hook of
 :class:`~mecanum_drive.bus.can_port.CanDriveHardware`, which calls it from two threads (the
@@ -10,34 +10,26 @@ the bus's timestamp (wall-clock epoch seconds on SocketCAN and ``virtual``); sen
 stamped with the wall clock when handed over, and recorded with ``is_rx = False``.  What the host
 receives passes the kernel's id filters first: the recording holds the frames this host sees.
 
-Replay: :func:`replay_odometry` re-runs :class:`~mecanum_drive.odometry.estimator.Odometry` over a
-recording's received ``WheelFeedback`` (and ``ImuYawRate``) frames, with each frame's timestamp
-as time, and returns the track.
+Reading: :func:`read_recording` yields a recording's frames with python-can's reader for the
+extension (``can.LogReader``); a file it cannot parse is a :class:`~mecanum_drive.errors.
+UsageError` naming the file.  The replay runs the drive over them
+(:class:`~mecanum_drive.bus.replay.ReplayHardware`, :mod:`mecanum_drive.runtime.replay`).
 """
 
 from __future__ import annotations
 
 import logging
-import math
+import os
 import queue
 import threading
 import time
-from collections import defaultdict
-from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import can
 
-from firmware_proto.codec import Codec, default_codec
-from firmware_proto.counter import AliveCounterChecker, CounterStatus
-from firmware_proto.errors import ProtocolError
-from firmware_proto.messages import ImuYawRate, WheelFeedback
-from mecanum_drive.config import RobotConfig
-from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
-from mecanum_drive.errors import ConfigError, ConfigIssue
-from mecanum_drive.odometry.estimator import Odometry, UpdateOutcome
+from mecanum_drive.errors import UsageError
 
 log = logging.getLogger(__name__)
 
@@ -48,25 +40,36 @@ QUEUE_FRAMES = 100_000
 _STOP = object()
 
 
-def check_recording_path(path: Path, option: str, *, for_writing: bool) -> None:
-    """Refuse an unsupported extension (or a missing file, for reading) up front.
+#: What each extension holds, for messages.
+_FORMATS = {".log": "candump log", ".asc": "Vector ASC log", ".blf": "Vector BLF file"}
 
-    :raises ConfigError: naming ``option``.
+
+def check_recording_path(path: Path, option: str, *, for_writing: bool) -> None:
+    """Refuse, up front, an unsupported extension, a file to read that is not there, or a file
+    to write in a directory that is not there or not writable.
+
+    :raises UsageError: naming ``option``.
     """
-    suffix = path.suffix.lower()
-    if suffix not in RECORDING_SUFFIXES:
-        raise ConfigError(
-            [
-                ConfigIssue(
-                    option,
-                    f"got {str(path)!r}, expected a file ending in "
-                    f"{', '.join(RECORDING_SUFFIXES)} (candump log, Vector ASC or BLF)",
-                )
-            ],
-            "command line",
+    shown = repr(str(path))
+    if path.suffix.lower() not in RECORDING_SUFFIXES:
+        raise UsageError(
+            f"{option}: got {shown}, expected a file ending in "
+            f"{', '.join(RECORDING_SUFFIXES)} (candump log, Vector ASC or BLF)"
         )
-    if not for_writing and not path.is_file():
-        raise ConfigError([ConfigIssue(option, f"{str(path)!r} does not exist")], "command line")
+    if not for_writing:
+        if not path.exists():
+            raise UsageError(f"{option}: {shown} does not exist")
+        if not path.is_file():
+            raise UsageError(f"{option}: {shown} is not a file")
+        return
+    directory = path.parent
+    if not directory.is_dir():
+        raise UsageError(f"{option}: cannot write {shown}: no directory {str(directory)!r}")
+    if path.is_dir():
+        raise UsageError(f"{option}: cannot write {shown}: it is a directory")
+    target = path if path.exists() else directory
+    if not os.access(target, os.W_OK):
+        raise UsageError(f"{option}: cannot write {shown}: permission denied")
 
 
 class TrafficRecorder:
@@ -83,9 +86,8 @@ class TrafficRecorder:
         try:
             self._writer: Any = can.Logger(str(path))
         except (OSError, ValueError) as exc:
-            raise ConfigError(
-                [ConfigIssue("--record", f"cannot write {str(path)!r}: {exc}")], "command line"
-            ) from exc
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise UsageError(f"--record: cannot write {str(path)!r}: {reason}") from exc
         self.path = path
         self._channel = channel
         self._queue: queue.Queue[object] = queue.Queue(maxsize=queue_frames)
@@ -155,193 +157,46 @@ class TrafficRecorder:
         )
 
 
-def read_recording(path: Path) -> Iterator[can.Message]:
+def read_recording(path: Path, option: str = "FILE") -> Iterator[can.Message]:
     """The frames of a recording, in file order (python-can's ``can.LogReader``).
 
-    :raises ConfigError: unsupported extension, missing or unreadable file.
+    The file is checked and opened now; its frames are parsed as they are taken.
+
+    :param option: the command-line argument that named the file, for messages.
+    :raises UsageError: unsupported extension, missing or unreadable file (now), or a file the
+        reader cannot parse (when its frames are taken), naming the file and what is wrong.
     """
-    check_recording_path(path, "FILE", for_writing=False)
+    check_recording_path(path, option, for_writing=False)
     try:
         reader = can.LogReader(str(path))
-    except (OSError, ValueError) as exc:
-        raise ConfigError(
-            [ConfigIssue("FILE", f"cannot read {str(path)!r}: {exc}")], "command line"
-        ) from exc
+    except Exception as exc:  # python-can's readers raise whatever opening hits
+        raise _unreadable(path, option, 0, exc) from exc
+    return _frames(reader, path, option)
+
+
+def _frames(reader: Any, path: Path, option: str) -> Iterator[can.Message]:
+    frames = 0
+    messages = iter(reader)
     try:
-        yield from reader
+        while True:
+            try:
+                msg = next(messages)
+            except StopIteration:
+                return
+            except Exception as exc:
+                # python-can's parsers raise whatever a malformed file makes them hit
+                # (ValueError, struct.error, BLFParseError, zlib.error, UnicodeDecodeError...).
+                raise _unreadable(path, option, frames, exc) from exc
+            frames += 1
+            yield msg
     finally:
         reader.stop()
 
 
-# -- replay ---------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class TrackPoint:
-    """One odometry estimate of the replay: time from the first frame, s; pose; twist."""
-
-    t_s: float
-    x_m: float
-    y_m: float
-    theta_rad: float
-    vx_mps: float
-    vy_mps: float
-    wz_radps: float
-
-    def as_dict(self) -> dict[str, float]:
-        return {
-            "t_s": self.t_s,
-            "x_m": self.x_m,
-            "y_m": self.y_m,
-            "theta_rad": self.theta_rad,
-            "vx_mps": self.vx_mps,
-            "vy_mps": self.vy_mps,
-            "wz_radps": self.wz_radps,
-        }
-
-
-TRACK_COLUMNS = ("t_s", "x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "wz_radps")
-
-
-@dataclass(slots=True)
-class ReplayStats:
-    """What the replay read."""
-
-    frames: int = 0
-    sent_frames: int = 0
-    feedback_frames: int = 0
-    imu_frames: int = 0
-    decode_errors: int = 0
-    counter_repeats: int = 0
-    unknown_nodes: int = 0
-    other_frames: int = 0
-    first_stamp_s: float = math.nan
-    last_stamp_s: float = math.nan
-    outcomes: dict[str, int] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, slots=True)
-class ReplayResult:
-    """The replayed track (decimated), its final point and what was read."""
-
-    track: tuple[TrackPoint, ...]
-    final: TrackPoint | None
-    stats: ReplayStats
-    distance_m: float
-
-
-def replay_odometry(
-    frames: Iterable[can.Message],
-    cfg: RobotConfig,
-    *,
-    every_s: float = 0.0,
-    codec: Codec | None = None,
-) -> ReplayResult:
-    """Run the odometry over recorded frames, as the live loop does, with frame timestamps as
-    time.
-
-    The live daemon hands the odometry, once per control cycle, the newest sample of each wheel;
-    the replay does the same on a grid of ``control.loop_hz`` cycles laid over the recording.
-    Only received frames (``is_rx``) are used, and the live receiver's alive-counter rule (a
-    repeated counter is a stuck sender: dropped) applies.
-
-    :param every_s: keep at most one track point per this many seconds (0: every update).
-    """
-    codec = codec or default_codec()
-    odom = Odometry.from_config(cfg)
-    period = 1.0 / cfg.control.loop_hz
-    wheel_of_node = {cfg.wheels[w].node_id: w for w in WHEEL_ORDER}
-    checkers: defaultdict[tuple[str, Wheel | None], AliveCounterChecker] = defaultdict(
-        AliveCounterChecker
+def _unreadable(path: Path, option: str, frames: int, exc: Exception) -> UsageError:
+    what = _FORMATS.get(path.suffix.lower(), "recording")
+    where = "" if frames == 0 else f" after {frames} frame{'s' if frames != 1 else ''}"
+    detail = " ".join(str(exc).split()) or type(exc).__name__
+    return UsageError(
+        f"{option}: {str(path)!r} is not a {what} python-can can read{where}: {detail}"
     )
-    stats = ReplayStats()
-    track: list[TrackPoint] = []
-    pending: dict[Wheel, tuple[int, float, float] | None] = {}
-    pending_imu: list[tuple[float, float]] = []
-    state = _ReplayState()
-
-    def counter_ok(kind: str, wheel: Wheel | None, counter: int) -> bool:
-        if checkers[(kind, wheel)].check(counter).status is CounterStatus.REPEATED:
-            stats.counter_repeats += 1
-            return False
-        return True
-
-    def cycle(now_s: float) -> None:
-        changed = False
-        if pending:
-            outcome = odom.update(now_s, pending)
-            pending.clear()
-            if outcome is not UpdateOutcome.NO_MEASUREMENT:
-                stats.outcomes[outcome.value] = stats.outcomes.get(outcome.value, 0) + 1
-                changed = True
-        for stamp_s, rate in pending_imu:
-            changed |= odom.update_yaw_rate(stamp_s, rate)
-        pending_imu.clear()
-        if changed:
-            state.add_point(odom, track, every_s)
-
-    next_cycle: float | None = None
-    for msg in frames:
-        stats.frames += 1
-        if not msg.is_rx:
-            stats.sent_frames += 1
-            continue
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            stats.other_frames += 1
-            continue
-        stamp = float(msg.timestamp)
-        if next_cycle is None:
-            state.t0 = stamp
-            stats.first_stamp_s = stamp
-            next_cycle = stamp + period
-        stats.last_stamp_s = stamp
-        if stamp >= next_cycle:
-            # The cycles since the last frame: only the first has anything new to hand over.
-            cycle(next_cycle)
-            next_cycle += period * (math.floor((stamp - next_cycle) / period) + 1)
-        try:
-            decoded = codec.decode(msg.arbitration_id, bytes(msg.data))
-        except ProtocolError:
-            stats.decode_errors += 1
-            continue
-        if isinstance(decoded, WheelFeedback):
-            wheel = wheel_of_node.get(decoded.node_id)
-            if wheel is None:
-                stats.unknown_nodes += 1
-                continue
-            stats.feedback_frames += 1
-            if counter_ok("feedback", wheel, decoded.counter):
-                pending[wheel] = (decoded.position_counts, decoded.velocity_radps, stamp)
-        elif isinstance(decoded, ImuYawRate):
-            stats.imu_frames += 1
-            if decoded.valid and counter_ok("imu", None, decoded.counter):
-                pending_imu.append((stamp, decoded.yaw_rate_radps))
-        else:
-            stats.other_frames += 1
-    if next_cycle is not None:
-        cycle(next_cycle)
-    final = state.last
-    if final is not None and (not track or track[-1] is not final):
-        track.append(final)
-    return ReplayResult(tuple(track), final, stats, state.distance_m)
-
-
-@dataclass(slots=True)
-class _ReplayState:
-    t0: float = 0.0
-    last: TrackPoint | None = None
-    last_kept_s: float = -math.inf
-    distance_m: float = 0.0
-
-    def add_point(self, odom: Odometry, track: list[TrackPoint], every_s: float) -> None:
-        pose, twist = odom.pose, odom.twist
-        time_s = odom.time_s if odom.time_s is not None else self.t0
-        point = TrackPoint(
-            time_s - self.t0, pose.x, pose.y, pose.theta, twist.vx, twist.vy, twist.wz
-        )
-        if self.last is not None:
-            self.distance_m += math.hypot(point.x_m - self.last.x_m, point.y_m - self.last.y_m)
-        self.last = point
-        if point.t_s - self.last_kept_s >= every_s:
-            track.append(point)
-            self.last_kept_s = point.t_s

@@ -2,9 +2,10 @@
 
 Reads a ``run --record`` file (candump ``.log``, ``.asc``, ``.blf``) with python-can's
 ``can.LogReader``, feeds the received wheel feedback to the odometry as the live loop does, with
-the frames' timestamps as time (:func:`mecanum_drive.bus.recording.replay_odometry`), and writes the
-track: CSV to stdout, or ``--output`` as ``.csv`` or ``.json``.  A summary goes to stderr.
-Exit status 0; 78 when the file or the configuration cannot be used.
+the frames' timestamps as time (:func:`mecanum_drive.runtime.replay.replay_odometry`), and writes
+the track: CSV to stdout, or ``--output`` as ``.csv`` or ``.json``.  A summary goes to stderr.
+Exit status 0; 2 when the file cannot be used (missing, not a recording python-can can read, no
+frame of this robot's boards in it); 78 when the configuration or ``--output`` cannot be used.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import IO, Any
 
 from mecanum_drive.cli.common import add_config_option, finite_float, load_with_overrides
 from mecanum_drive.cli.shell import EXIT_OK
-from mecanum_drive.errors import ConfigError, ConfigIssue
+from mecanum_drive.errors import ConfigError, ConfigIssue, UsageError
 
 
 def _non_negative(text: str) -> float:
@@ -55,7 +56,9 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from mecanum_drive.bus.recording import TRACK_COLUMNS, read_recording, replay_odometry
+    from mecanum_drive.bus.recording import read_recording
+    from mecanum_drive.core.wheels import WHEEL_ORDER
+    from mecanum_drive.runtime.replay import TRACK_COLUMNS, replay_odometry
 
     cfg = load_with_overrides(args)
     output: Path | None = args.output
@@ -66,6 +69,15 @@ def _run(args: argparse.Namespace) -> int:
         )
     result = replay_odometry(read_recording(args.file), cfg, every_s=args.every)
     stats = result.stats
+    shown = repr(str(args.file))
+    if stats.frames == 0:
+        raise UsageError(f"FILE: {shown} holds no CAN frames")
+    if stats.board_frames == 0:
+        nodes = ", ".join(str(cfg.wheels[w].node_id) for w in WHEEL_ORDER)
+        raise UsageError(
+            f"FILE: {shown} holds {stats.frames} CAN frames, none that this robot's boards "
+            f"(node ids {nodes}) or its IMU sent"
+        )
     if output is None:
         _write_csv(sys.stdout, result.track, TRACK_COLUMNS)
     else:

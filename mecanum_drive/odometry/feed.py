@@ -31,6 +31,7 @@ class OdometryFeed:
         self._pending_reset: Pose2D | None = None
         self._last_stamp: dict[Wheel, float] = {}
         self._last_imu_s = -1.0
+        self._outcomes: dict[UpdateOutcome, int] = {}
         self.resets = 0
 
     def __call__(self, now_s: float, result: CycleResult, snap: RxSnapshot) -> None:
@@ -51,7 +52,11 @@ class OdometryFeed:
             self._last_stamp[wheel] = fb.stamp_s
             samples[wheel] = (fb.position_counts, fb.velocity_radps, fb.sample_s)
         if samples:
-            changed |= self._odom.update(now_s, samples) is not UpdateOutcome.NO_MEASUREMENT
+            outcome = self._odom.update(now_s, samples)
+            if outcome is not UpdateOutcome.NO_MEASUREMENT:
+                changed = True
+                with self._lock:
+                    self._outcomes[outcome] = self._outcomes.get(outcome, 0) + 1
             changed |= not self._snapshot.initialized and self._odom.initialized
         imu = snap.imu
         if imu is not None and imu.stamp_s > self._last_imu_s:
@@ -67,6 +72,12 @@ class OdometryFeed:
         """The latest estimate (any thread)."""
         with self._lock:
             return self._snapshot
+
+    def outcomes(self) -> dict[UpdateOutcome, int]:
+        """How many wheel measurements were fused, down-weighted, rejected ... so far (any
+        thread); updates without a measurement are not counted."""
+        with self._lock:
+            return dict(self._outcomes)
 
     def request_reset(self, pose: Pose2D) -> None:
         """Re-anchor the pose at the next control cycle (any thread)."""
