@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mecanum_drive.config import OdometryConfig, RobotConfig, WheelsConfig
-from mecanum_drive.core.kinematics import MecanumKinematics
+from mecanum_drive.core.kinematics import MecanumKinematics, kinematics_from_config
 from mecanum_drive.core.se2 import Pose2D, Twist
 from mecanum_drive.core.wheels import WHEEL_ORDER, FloatArray, Wheel
 from mecanum_drive.errors import ConfigError, ConfigIssue
@@ -277,15 +277,8 @@ class Odometry:
     @classmethod
     def from_config(cls, config: RobotConfig, *, backend: Backend = "numpy") -> Odometry:
         """The odometry of a robot configuration (nominal radius times each ``radius_scale``)."""
-        geo = config.geometry
-        kin = MecanumKinematics.standard(
-            geo.wheel_radius_m,
-            geo.half_wheelbase_m,
-            geo.half_track_m,
-            radius_scales={w: c.radius_scale for w, c in config.wheels.items()},
-        )
         return cls(
-            kin,
+            kinematics_from_config(config),
             config.wheels,
             config.odometry,
             config.firmware.feedback_period_s,

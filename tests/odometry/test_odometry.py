@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mecanum_drive.config import RobotConfig, load_config
+from mecanum_drive.core.kinematics import kinematics_from_config
 from mecanum_drive.core.se2 import Pose2D, Twist, integrate, wrap_angle
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import ConfigError
@@ -457,6 +458,20 @@ def test_from_config_rejects_inconsistent_gates(robot_config: RobotConfig) -> No
     )
     with pytest.raises(ConfigError, match="reject_gate_chi2"):
         Odometry.from_config(bad)
+
+
+def test_from_config_uses_the_configured_kinematics(robot_config: RobotConfig) -> None:
+    # One model of the robot: the odometry's is the command path's (kinematics_from_config),
+    # per-wheel radius scales included.
+    wheels = robot_config.wheels
+    scaled = dataclasses.replace(wheels.rear_left, radius_scale=1.02)
+    cfg = robot_config.replace(wheels=dataclasses.replace(wheels, rear_left=scaled))
+    odom = Odometry.from_config(cfg)
+    expected = kinematics_from_config(cfg)
+    assert np.array_equal(odom.kinematics.inverse_jacobian, expected.inverse_jacobian)
+    assert not np.array_equal(
+        expected.inverse_jacobian, kinematics_from_config(robot_config).inverse_jacobian
+    )
 
 
 def test_filterpy_backend_gives_the_same_estimate(robot_config: RobotConfig) -> None:
