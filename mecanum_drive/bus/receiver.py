@@ -134,31 +134,28 @@ class FrameReceiver:
             if self._log is not None:
                 self._log.warning("dropped frame 0x%03x: %s", msg.arbitration_id, exc)
             return FrameKind.REFUSED
-        if isinstance(decoded, WheelFeedback):
+        if isinstance(decoded, WheelFeedback | WheelStatus):
             wheel = self._wheel_of_node.get(decoded.node_id)
             if wheel is None:
                 rx.frames_ignored += 1
                 return FrameKind.UNKNOWN_NODE
-            if self._counter_ok(WheelFeedback, wheel, decoded.counter):
-                if bus_stamp_s is None:
-                    rx.reader_stamped += 1
-                self._feedback[wheel] = FeedbackSample(
-                    decoded.position_counts,
-                    decoded.velocity_radps,
-                    decoded.flags,
-                    decoded.counter,
-                    now_s,
-                    bus_stamp_s,
-                )
-            return FrameKind.FEEDBACK
-        if isinstance(decoded, WheelStatus):
-            wheel = self._wheel_of_node.get(decoded.node_id)
-            if wheel is None:
-                rx.frames_ignored += 1
-                return FrameKind.UNKNOWN_NODE
-            if self._counter_ok(WheelStatus, wheel, decoded.counter):
+            kind = FrameKind.STATUS if isinstance(decoded, WheelStatus) else FrameKind.FEEDBACK
+            if not self._counter_ok(type(decoded), wheel, decoded.counter):
+                return kind  # a repeated counter: a stuck sender, dropped (counted)
+            if isinstance(decoded, WheelStatus):
                 self._status[wheel] = StatusSample(decoded, now_s)
-            return FrameKind.STATUS
+                return kind
+            if bus_stamp_s is None:
+                rx.reader_stamped += 1
+            self._feedback[wheel] = FeedbackSample(
+                decoded.position_counts,
+                decoded.velocity_radps,
+                decoded.flags,
+                decoded.counter,
+                now_s,
+                bus_stamp_s,
+            )
+            return kind
         if isinstance(decoded, ImuYawRate):
             if self._counter_ok(ImuYawRate, None, decoded.counter):
                 self._imu = ImuSample(decoded.yaw_rate_radps, decoded.valid, now_s)

@@ -143,6 +143,16 @@ def test_replay_command_refuses_bad_files(
     assert "--output" in capsys.readouterr().err
 
 
+def _refused_replay(path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """``replay path`` exits 2 with one line on stderr about FILE, nothing on stdout."""
+    assert main(["replay", str(path)]) == EXIT_USAGE
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1, captured.err
+    assert captured.err.startswith("mecanum-drive: error: FILE: ")
+    assert captured.out == ""
+    return captured.err
+
+
 def test_track_point_as_dict_has_the_track_columns() -> None:
     point = TrackPoint(1.0, 2.0, 3.0, 0.5, 0.1, 0.2, 0.3)
     assert tuple(point.as_dict()) == TRACK_COLUMNS
@@ -183,14 +193,8 @@ def test_replay_of_a_file_python_can_cannot_parse_is_one_line_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, content: bytes, expected: str
 ) -> None:
     # Issue 13: a traceback from python-can (ValueError, struct.error) before.
-    path = tmp_path / name
-    path.write_bytes(content)
-    assert main(["replay", str(path)]) == EXIT_USAGE
-    captured = capsys.readouterr()
-    assert captured.err.count("\n") == 1, captured.err
-    assert captured.err.startswith("mecanum-drive: error: FILE: ")
-    assert expected in captured.err
-    assert captured.out == ""
+    (tmp_path / name).write_bytes(content)
+    assert expected in _refused_replay(tmp_path / name, capsys)
 
 
 @pytest.mark.parametrize(
@@ -210,13 +214,8 @@ def test_replay_of_a_file_without_frames_of_this_robot_is_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, content: str, expected: str
 ) -> None:
     # Issue 13: a CSV header and exit 0 before.
-    path = tmp_path / name
-    path.write_text(content)
-    assert main(["replay", str(path)]) == EXIT_USAGE
-    captured = capsys.readouterr()
-    assert captured.err.count("\n") == 1, captured.err
-    assert expected in captured.err
-    assert captured.out == ""
+    (tmp_path / name).write_text(content)
+    assert expected in _refused_replay(tmp_path / name, capsys)
 
 
 def test_replay_of_a_missing_file_is_a_usage_error_naming_the_argument(
