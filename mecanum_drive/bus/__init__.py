@@ -1,1 +1,2 @@
-"""The hardware port and what sits on it: the port Protocol, the CAN port, recording and replay."""
+"""The hardware port and what sits on it: the port Protocol, the receive path, the CAN port,
+recording, and the port over a recording (replay)."""

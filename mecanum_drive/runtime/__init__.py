@@ -1,1 +1,2 @@
-"""The thin shell that runs the drive: the fixed-rate loop, its health, real-time settings."""
+"""The thin shell that runs the drive: its wiring, the fixed-rate loop, its health, real-time
+settings, and the same drive run over a recording (replay)."""
