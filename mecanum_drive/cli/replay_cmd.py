@@ -19,7 +19,7 @@ from typing import IO, Any
 
 from mecanum_drive.cli.common import add_config_option, finite_float, load_with_overrides
 from mecanum_drive.cli.shell import EXIT_OK
-from mecanum_drive.errors import ConfigError, ConfigIssue, UsageError
+from mecanum_drive.errors import UsageError
 
 
 def _non_negative(text: str) -> float:
@@ -63,10 +63,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_with_overrides(args)
     output: Path | None = args.output
     if output is not None and output.suffix.lower() not in (".csv", ".json"):
-        raise ConfigError(
-            [ConfigIssue("--output", f"got {str(output)!r}, expected a .csv or .json file")],
-            "command line",
-        )
+        raise UsageError(f"--output: got {str(output)!r}, expected a .csv or .json file")
     result = replay_odometry(read_recording(args.file), cfg, every_s=args.every)
     stats = result.stats
     shown = repr(str(args.file))
@@ -103,9 +100,8 @@ def _run(args: argparse.Namespace) -> int:
                     )
                     fh.write("\n")
         except OSError as exc:
-            raise ConfigError(
-                [ConfigIssue("--output", f"cannot write {str(output)!r}: {exc.strerror or exc}")],
-                "command line",
+            raise UsageError(
+                f"--output: cannot write {str(output)!r}: {exc.strerror or exc}"
             ) from exc
     duration = stats.last_stamp_s - stats.first_stamp_s if stats.frames else 0.0
     print(

@@ -21,7 +21,7 @@ from firmware_proto.messages import (
     wrap_position_counts,
 )
 from mecanum_drive.bus.recording import TrafficRecorder
-from mecanum_drive.cli.shell import EXIT_CONFIG, EXIT_USAGE, main
+from mecanum_drive.cli.shell import EXIT_USAGE, main
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.kinematics import kinematics_from_config
 from mecanum_drive.core.wheels import WHEEL_ORDER
@@ -135,10 +135,10 @@ def test_replay_command_refuses_bad_files(
     # A missing file is a usage error naming the argument (it was exit 78, issue 13).
     assert main(["replay", str(tmp_path / "missing.log")]) == EXIT_USAGE
     assert "FILE: " in capsys.readouterr().err
+    # So are an --output of the wrong kind and one that cannot be written (both were exit 78).
     (tmp_path / "x.log").write_text("")
     assert (
-        main(["replay", str(tmp_path / "x.log"), "--output", str(tmp_path / "t.txt")])
-        == EXIT_CONFIG
+        main(["replay", str(tmp_path / "x.log"), "--output", str(tmp_path / "t.txt")]) == EXIT_USAGE
     )
     assert "--output" in capsys.readouterr().err
 
@@ -151,6 +151,20 @@ def _refused_replay(path: Path, capsys: pytest.CaptureFixture[str]) -> str:
     assert captured.err.startswith("mecanum-drive: error: FILE: ")
     assert captured.out == ""
     return captured.err
+
+
+def test_replay_output_that_cannot_be_written_is_a_usage_error(
+    tmp_path: Path, robot_config: RobotConfig, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Issue 13: a bad argument is exit 2 with one line naming the option (was exit 78, keyed as
+    # a configuration error).
+    log = tmp_path / "run.log"
+    _record(log, _synthetic_recording(robot_config, 0.0, 0.4, 0.0, 1.0))
+    out = tmp_path / "no-such-dir" / "track.csv"
+    assert main(["replay", str(log), "--output", str(out)]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith("mecanum-drive: error: --output: cannot write"), err
 
 
 def test_track_point_as_dict_has_the_track_columns() -> None:
