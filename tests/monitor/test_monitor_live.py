@@ -76,6 +76,7 @@ def test_monitor_reads_the_simulated_firmware(robot_config: RobotConfig) -> None
         with runner:
             time.sleep(1.2)
             rows = snapshot(listener, 0.1)
+            superseded = runner.stats.superseded_frames
     status = {r.node_id or 0: r for r in rows if r.name == "WheelStatus"}
     assert sorted(status) == [0, 1, 2, 3]  # the four boards of config/robot.yaml
     period = robot_config.firmware.status_period_s
@@ -83,7 +84,12 @@ def test_monitor_reads_the_simulated_firmware(robot_config: RobotConfig) -> None
         # firmware.status_period_s = 0.1 s: 10 Hz (generous bounds).
         assert 0.6 / period < row.rate_hz < 1.4 / period, row
         assert row.signals["state"] == "IDLE"  # nobody armed them
-        assert row.checks() == "ok"
+        # No frame is refused.  A counter skip is allowed only where the simulator, woken more
+        # than its max_backlog_s late on a loaded machine, sent only the newest frame of an id
+        # (counted in superseded_frames): that was this test's "skip 1" under load.
+        assert (row.crc_errors, row.length_errors, row.range_errors) == (0, 0, 0), row
+        assert row.counter_repeats == 0, row
+        assert row.counter_skips <= superseded, (row, superseded)
         assert row.severity is not Severity.FAULT
 
 
