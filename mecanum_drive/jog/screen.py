@@ -4,7 +4,8 @@ Pure: no curses here.  :func:`render` takes the :class:`~mecanum_drive.jog.comma
 latest status (``HealthSnapshot.to_dict()`` plus an ``odometry`` part, as the daemon publishes
 it) and what the shell knows about its link, and returns :class:`Line` objects; the curses shell
 maps each :class:`Style` to an attribute.  A status that lacks a field (an older daemon, a
-session before the odometry's first estimate) shows ``-`` there: rendering never raises on its content.
+session before the odometry's first estimate) shows ``-`` there: rendering never raises on its
+content.
 Angles are shown in degrees (the user-facing edge); everything else in SI units.
 """
 
