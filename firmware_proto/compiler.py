@@ -227,20 +227,27 @@ class _Generator:
             ]
         if isinstance(binding, Scaled):
             lay = self.layouts[binding.signal]
-            value = f"(v {_signed_term(-lay.offset)})" if lay.offset else "v"
-            inverse = round(1.0 / lay.scale)
-            if math.isclose(inverse * lay.scale, 1.0, rel_tol=1e-12):
-                raw = f"round({value} * {inverse})" if inverse != 1 else f"round({value})"
-            else:
-                raw = f"round({value} / {lay.scale!r})"
+            # firmware_proto.rounding.scaled_to_raw, inlined: (v - offset) / scale in double
+            # precision, as the generated C computes it, then a tie away from zero (C round()).
+            value = "v"
+            if lay.offset:
+                value = f"({value} - {lay.offset!r})"
+            if lay.scale != 1.0:
+                value = f"{value} / {lay.scale!r}"
             lo, hi = lay.physical(lay.raw_min), lay.physical(lay.raw_max)
             allowed = f"{lo:g}..{hi:g} {lay.unit} (LSB {lay.scale:g})"
             return [
                 f"v = m.{field}",
                 "try:",
-                f"    r = {raw}",
+                f"    x = {value}",
+                "    r = int(x)",  # truncates; ValueError for NaN, OverflowError for inf
                 "except (ValueError, OverflowError):",
                 f"    raise _encode_range_error({name!r}, {field!r}, v, {allowed!r}) from None",
+                "x -= r",  # exact: the fraction of a double is a double
+                "if x >= 0.5:",
+                "    r += 1",
+                "elif x <= -0.5:",
+                "    r -= 1",
                 f"if not {lay.raw_min} <= r <= {lay.raw_max}:",
                 f"    raise _encode_range_error({name!r}, {field!r}, v, {allowed!r})",
                 self.place(lay, "r"),

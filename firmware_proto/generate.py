@@ -31,11 +31,14 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import difflib
 import json
+import math
 import re
 import sys
 from collections.abc import Sequence
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +51,7 @@ from firmware_proto.errors import (
     UnknownFrameError,
     ValueRangeError,
 )
-from firmware_proto.fields import CRC_SIGNAL
+from firmware_proto.fields import CRC_SIGNAL, FIELD_SIGNALS, Scaled
 from firmware_proto.messages import (
     BoardAction,
     BoardControl,
@@ -64,6 +67,7 @@ from firmware_proto.messages import (
     WheelStatus,
     message_to_dict,
 )
+from firmware_proto.rounding import scaled_to_raw
 
 #: The C prefix of every generated name (cantools' ``--database-name``).
 DATABASE_NAME = "mecanum"
@@ -246,6 +250,116 @@ def invalid_frames(codec: Codec) -> list[dict[str, Any]]:
     return vectors
 
 
+#: The message each scaled field's vectors are encoded in; only that field varies.
+_SCALED_TEMPLATES: tuple[Message, ...] = (
+    WheelCommand(0, 0.0, CommandMode.VELOCITY, 0),
+    WheelStatus(0, BoardState.IDLE, FaultFlags(0), 24.0, 0.0, 25.0, 1, 0, 0, 0),
+    WheelFeedback(0, 0, 0.0, FeedbackFlags(0), 0),
+    ImuYawRate(0.0, True, 0),
+)
+
+
+def _decimal_value(raw: Decimal, scale: float, offset: float) -> float:
+    """The double nearest to the decimal ``raw * scale + offset`` (what a user types)."""
+    return float(raw * Decimal(repr(scale)) + Decimal(repr(offset)))
+
+
+def _scaled_cases(
+    scale: float, offset: float, raw_min: int, raw_max: int
+) -> list[tuple[str, float]]:
+    """(label, physical value) for one scaled signal: half-LSB ties of both signs, the doubles
+    just inside ties, the saturation ends and values just past them that still round onto
+    them, the sign boundary (zero, negative zero, +-0.4 LSB), and values past the ends."""
+    half, point4 = Decimal("0.5"), Decimal("0.4")
+
+    def at(raw: Decimal) -> float:
+        return _decimal_value(raw, scale, offset)
+
+    mid = (raw_min + raw_max) // 2
+    cases = [
+        ("tie-0.5", at(half)),
+        ("tie-1.5", at(Decimal("1.5"))),
+        ("tie-2.5", at(Decimal("2.5"))),
+        (f"tie-{mid}.5", at(Decimal(mid) + half)),
+        (f"tie-{raw_max - 1}.5", at(Decimal(raw_max) - half)),
+        ("below-tie-0.5", math.nextafter(at(half), -math.inf)),
+        ("max", at(Decimal(raw_max))),
+        ("max-plus-0.4-lsb", at(Decimal(raw_max) + point4)),
+        ("min", at(Decimal(raw_min))),
+        ("min-minus-0.4-lsb", at(Decimal(raw_min) - point4)),
+        ("zero", at(Decimal(0))),
+        ("plus-0.4-lsb", at(point4)),
+        ("minus-0.4-lsb", at(-point4)),
+        ("above-max", at(Decimal(raw_max) + half)),
+        ("below-min", at(Decimal(raw_min) - half)),
+    ]
+    if offset == 0.0:
+        cases.append(("negative-zero", -0.0))
+    if raw_min < 0:
+        cases += [
+            ("tie-minus-0.5", at(-half)),
+            ("tie-minus-1.5", at(Decimal("-1.5"))),
+            ("tie-minus-2.5", at(Decimal("-2.5"))),
+            (f"tie-{raw_min + 1}.5", at(Decimal(raw_min) + half)),
+            ("above-tie-minus-0.5", math.nextafter(at(-half), math.inf)),
+        ]
+    return cases
+
+
+def scaled_vectors(codec: Codec) -> list[dict[str, Any]]:
+    """Physical values of every scaled signal and the raw value the rounding rule gives
+    (firmware_proto/README.md, "Resolution and range"); ``raw`` is None where the value is
+    past the signal's range and the codec must refuse it.
+
+    The raw values come from :func:`firmware_proto.rounding.scaled_to_raw`, the bits of each
+    encoded frame are read back with cantools, and generation fails unless the compiled codec
+    encodes every value to that raw value (and refuses the ones past the range).
+    """
+    db = codec.database
+    out: list[dict[str, Any]] = []
+    for template in _SCALED_TEMPLATES:
+        message_name = type(template).__name__
+        for field, binding in FIELD_SIGNALS[type(template)].items():
+            if not isinstance(binding, Scaled):
+                continue
+            lay = codec.signal_layouts(message_name)[binding.signal]
+            for label, value in _scaled_cases(lay.scale, lay.offset, lay.raw_min, lay.raw_max):
+                name = f"{message_name}.{binding.signal}/{label}"
+                raw: int | None = scaled_to_raw(value, lay.scale, lay.offset)
+                assert raw is not None
+                changes: dict[str, Any] = {field: value}
+                message = dataclasses.replace(template, **changes)
+                if not lay.raw_min <= raw <= lay.raw_max:
+                    raw = None
+                    try:
+                        codec.encode(message)
+                    except ValueRangeError:
+                        pass
+                    else:
+                        raise GenerationError(f"{name}: the codec encoded {value!r}")
+                else:
+                    _, data = codec.encode(message)
+                    decoded = db.decode_message(
+                        message_name, data, scaling=False, decode_choices=False
+                    )
+                    if int(decoded[binding.signal]) != raw:
+                        raise GenerationError(
+                            f"{name}: the codec encodes {value!r} to raw "
+                            f"{decoded[binding.signal]}, the rounding rule to {raw}"
+                        )
+                out.append(
+                    {
+                        "name": name,
+                        "message": message_name,
+                        "field": field,
+                        "signal": binding.signal,
+                        "value": value,
+                        "raw": raw,
+                    }
+                )
+    return out
+
+
 def vector_document(codec: Codec) -> dict[str, Any]:
     """The JSON document of every vector."""
     db = codec.database
@@ -256,8 +370,18 @@ def vector_document(codec: Codec) -> dict[str, Any]:
         node_id = getattr(message, "node_id", None) if info.per_node else None
         frame_id = info.frame_id(node_id)
         signals = codec.to_signals(message)
-        # Bits placed by cantools, independently of the compiled codec.
-        data = bytearray(db.encode_message(message_name, {**signals, CRC_SIGNAL: 0}, strict=True))
+        # Bits placed by cantools, independently of the compiled codec; the raw values by the
+        # rounding rule (cantools' Python scaling rounds a tie to even, its C away from zero).
+        layouts = codec.signal_layouts(message_name)
+        raw_signals = {
+            name: scaled_to_raw(value, layouts[name].scale, layouts[name].offset)
+            for name, value in signals.items()
+        }
+        data = bytearray(
+            db.encode_message(
+                message_name, {**raw_signals, CRC_SIGNAL: 0}, scaling=False, strict=True
+            )
+        )
         data[info.crc_byte] = frame_crc(frame_id, bytes(data), info.crc_byte)
         if codec.encode(message) != (frame_id, bytes(data)):
             raise GenerationError(f"{name}: the codec and cantools encode different bytes")
@@ -286,7 +410,10 @@ def vector_document(codec: Codec) -> dict[str, Any]:
             "check_123456789": "0x4B",
             "covers": "frame id as 2 bytes little-endian, then every data byte except the CRC byte",
         },
+        "rounding": "raw = round half away from zero of (value - offset) / scale, in double "
+        "precision (C round(); firmware_proto/rounding.py)",
         "vectors": valid,
+        "scaled": scaled_vectors(codec),
         "invalid": invalid_frames(codec),
     }
 
@@ -522,6 +649,39 @@ def vectors_header(codec: Codec, document: dict[str, Any]) -> str:
         "ValueRangeError": "r",
         "UnknownFrameError": "u",
     }
+    out += [
+        "/* A scaled signal's physical value and the raw value its _encode() must give. */",
+        "struct mecanum_scaled_vector {",
+        "    const char *name;",
+        "    double value;",
+        "    long raw;",
+        "    long (*encode)(double value);",
+        "};",
+        "",
+    ]
+    adapters: dict[tuple[str, str], str] = {}
+    for vector in document["scaled"]:
+        key = (vector["message"], vector["signal"])
+        if key in adapters:
+            continue
+        snake, signals = names[vector["message"]]
+        field, _ = signals[vector["signal"]]
+        adapter = f"encode_{snake}_{field}"
+        adapters[key] = adapter
+        out += [
+            f"static long {adapter}(double value)",
+            "{",
+            f"    return (long){DATABASE_NAME}_{snake}_{field}_encode(value);",
+            "}",
+            "",
+        ]
+    out.append("static const struct mecanum_scaled_vector mecanum_scaled_vectors[] = {")
+    for vector in document["scaled"]:
+        if vector["raw"] is None:
+            continue  # past the range: C's conversion is undefined there; a sender clamps first
+        adapter = adapters[(vector["message"], vector["signal"])]
+        out.append(f'    {{"{vector["name"]}", {vector["value"]!r}, {vector["raw"]}L, {adapter}}},')
+    out += ["};", ""]
     out.append("static const struct mecanum_invalid_vector mecanum_invalid_vectors[] = {")
     for vector in document["invalid"]:
         if vector["error"] == "ValueRangeError" and vector["signal"] is None:

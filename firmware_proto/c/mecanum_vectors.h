@@ -1039,6 +1039,156 @@ static const struct mecanum_vector mecanum_vectors[] = {
      {0x95u, 0x1Fu, 0x01u, 0x80u}, &mecanum_vector_expected_47},
 };
 
+/* A scaled signal's physical value and the raw value its _encode() must give. */
+struct mecanum_scaled_vector {
+    const char *name;
+    double value;
+    long raw;
+    long (*encode)(double value);
+};
+
+static long encode_wheel_command_velocity_setpoint(double value)
+{
+    return (long)mecanum_wheel_command_velocity_setpoint_encode(value);
+}
+
+static long encode_wheel_status_bus_voltage(double value)
+{
+    return (long)mecanum_wheel_status_bus_voltage_encode(value);
+}
+
+static long encode_wheel_status_motor_current(double value)
+{
+    return (long)mecanum_wheel_status_motor_current_encode(value);
+}
+
+static long encode_wheel_status_temperature(double value)
+{
+    return (long)mecanum_wheel_status_temperature_encode(value);
+}
+
+static long encode_wheel_feedback_velocity(double value)
+{
+    return (long)mecanum_wheel_feedback_velocity_encode(value);
+}
+
+static long encode_imu_yaw_rate_yaw_rate(double value)
+{
+    return (long)mecanum_imu_yaw_rate_yaw_rate_encode(value);
+}
+
+static const struct mecanum_scaled_vector mecanum_scaled_vectors[] = {
+    {"WheelCommand.VelocitySetpoint/tie-0.5", 0.0005, 1L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-1.5", 0.0015, 2L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-2.5", 0.0025, 3L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-0.5", 0.0005, 1L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-32766.5", 32.7665, 32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/below-tie-0.5", 0.0004999999999999999, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/max", 32.767, 32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/max-plus-0.4-lsb", 32.7674, 32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/min", -32.767, -32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/min-minus-0.4-lsb", -32.7674, -32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/zero", 0.0, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/plus-0.4-lsb", 0.0004, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/minus-0.4-lsb", -0.0004, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/above-max", 32.7675, 32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/below-min", -32.7675, -32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/negative-zero", -0.0, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-minus-0.5", -0.0005, -1L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-minus-1.5", -0.0015, -2L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie-minus-2.5", -0.0025, -3L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/tie--32766.5", -32.7665, -32767L, encode_wheel_command_velocity_setpoint},
+    {"WheelCommand.VelocitySetpoint/above-tie-minus-0.5", -0.0004999999999999999, 0L, encode_wheel_command_velocity_setpoint},
+    {"WheelStatus.BusVoltage/tie-0.5", 0.125, 1L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/tie-1.5", 0.375, 2L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/tie-2.5", 0.625, 3L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/tie-127.5", 31.875, 128L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/tie-254.5", 63.625, 255L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/below-tie-0.5", 0.12499999999999999, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/max", 63.75, 255L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/max-plus-0.4-lsb", 63.85, 255L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/min", 0.0, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/min-minus-0.4-lsb", -0.1, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/zero", 0.0, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/plus-0.4-lsb", 0.1, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/minus-0.4-lsb", -0.1, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.BusVoltage/negative-zero", -0.0, 0L, encode_wheel_status_bus_voltage},
+    {"WheelStatus.MotorCurrent/tie-0.5", 0.125, 1L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-1.5", 0.375, 2L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-2.5", 0.625, 3L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie--1.5", -0.125, -1L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-126.5", 31.625, 127L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/below-tie-0.5", 0.12499999999999999, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/max", 31.75, 127L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/max-plus-0.4-lsb", 31.85, 127L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/min", -32.0, -128L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/min-minus-0.4-lsb", -32.1, -128L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/zero", 0.0, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/plus-0.4-lsb", 0.1, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/minus-0.4-lsb", -0.1, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/negative-zero", -0.0, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-minus-0.5", -0.125, -1L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-minus-1.5", -0.375, -2L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie-minus-2.5", -0.625, -3L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/tie--127.5", -31.875, -128L, encode_wheel_status_motor_current},
+    {"WheelStatus.MotorCurrent/above-tie-minus-0.5", -0.12499999999999999, 0L, encode_wheel_status_motor_current},
+    {"WheelStatus.Temperature/tie-0.5", -39.5, 1L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/tie-1.5", -38.5, 2L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/tie-2.5", -37.5, 3L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/tie-127.5", 87.5, 128L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/tie-254.5", 214.5, 255L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/below-tie-0.5", -39.50000000000001, 0L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/max", 215.0, 255L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/max-plus-0.4-lsb", 215.4, 255L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/min", -40.0, 0L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/min-minus-0.4-lsb", -40.4, 0L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/zero", -40.0, 0L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/plus-0.4-lsb", -39.6, 0L, encode_wheel_status_temperature},
+    {"WheelStatus.Temperature/minus-0.4-lsb", -40.4, 0L, encode_wheel_status_temperature},
+    {"WheelFeedback.Velocity/tie-0.5", 0.0005, 1L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-1.5", 0.0015, 2L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-2.5", 0.0025, 3L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-0.5", 0.0005, 1L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-32766.5", 32.7665, 32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/below-tie-0.5", 0.0004999999999999999, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/max", 32.767, 32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/max-plus-0.4-lsb", 32.7674, 32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/min", -32.767, -32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/min-minus-0.4-lsb", -32.7674, -32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/zero", 0.0, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/plus-0.4-lsb", 0.0004, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/minus-0.4-lsb", -0.0004, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/above-max", 32.7675, 32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/below-min", -32.7675, -32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/negative-zero", -0.0, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-minus-0.5", -0.0005, -1L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-minus-1.5", -0.0015, -2L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie-minus-2.5", -0.0025, -3L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/tie--32766.5", -32.7665, -32767L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.Velocity/above-tie-minus-0.5", -0.0004999999999999999, 0L, encode_wheel_feedback_velocity},
+    {"ImuYawRate.YawRate/tie-0.5", 0.00025, 1L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-1.5", 0.00075, 2L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-2.5", 0.00125, 3L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-0.5", 0.00025, 1L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-32766.5", 16.38325, 32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/below-tie-0.5", 0.00024999999999999995, 0L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/max", 16.3835, 32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/max-plus-0.4-lsb", 16.3837, 32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/min", -16.3835, -32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/min-minus-0.4-lsb", -16.3837, -32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/zero", 0.0, 0L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/plus-0.4-lsb", 0.0002, 0L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/minus-0.4-lsb", -0.0002, 0L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/above-max", 16.38375, 32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/below-min", -16.38375, -32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/negative-zero", -0.0, 0L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-minus-0.5", -0.00025, -1L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-minus-1.5", -0.00075, -2L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie-minus-2.5", -0.00125, -3L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/tie--32766.5", -16.38325, -32767L, encode_imu_yaw_rate_yaw_rate},
+    {"ImuYawRate.YawRate/above-tie-minus-0.5", -0.00024999999999999995, 0L, encode_imu_yaw_rate_yaw_rate},
+};
+
 static const struct mecanum_invalid_vector mecanum_invalid_vectors[] = {
     {"WheelCommand/bad-crc", 0x021u, 4u, {0x5Du, 0x11u, 0xE8u, 0x03u}, 'c'},
     {"WheelCommand/crc-of-another-node", 0x022u, 4u, {0x07u, 0x11u, 0xE8u, 0x03u}, 'c'},

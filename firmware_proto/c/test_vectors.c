@@ -4,7 +4,9 @@
  * the id belongs to the message, the length is the DLC, the CRC checks, unpack gives the
  * expected raw signals, every signal is in range and survives decode/encode, pack gives the
  * same bytes, and pack + mecanum_e2e_protect() gives the same CRC.  Every invalid vector must
- * fail the check it was built for.  Plus the CRC check value and the counter rules.
+ * fail the check it was built for.  Every scaled-signal vector (half-LSB ties, saturation ends,
+ * the sign boundary) must encode to its raw value.  Plus the CRC check value and the counter
+ * rules.
  *
  * Build (the test suite does this, tests/test_protocol_c.py):
  *   cc -std=c99 -Wall -Wextra -Werror -I. mecanum.c mecanum_e2e.c test_vectors.c -lm
@@ -114,6 +116,17 @@ static void check_invalid(const struct mecanum_invalid_vector *v)
     }
 }
 
+static void check_scaled(const struct mecanum_scaled_vector *v)
+{
+    long raw = v->encode(v->value);
+
+    if (raw != v->raw) {
+        fprintf(stderr, "FAIL %s: %.17g encodes to %ld, expected %ld\n", v->name, v->value, raw,
+                v->raw);
+    }
+    expect(raw == v->raw, v->name, "encodes to the raw value of the rounding rule");
+}
+
 static void check_crc(void)
 {
     static const uint8_t text[] = {'1', '2', '3', '4', '5', '6', '7', '8', '9'};
@@ -174,12 +187,16 @@ int main(void)
     for (i = 0u; i < COUNT(mecanum_vectors); i++) {
         check_valid(&mecanum_vectors[i]);
     }
+    for (i = 0u; i < COUNT(mecanum_scaled_vectors); i++) {
+        check_scaled(&mecanum_scaled_vectors[i]);
+    }
     for (i = 0u; i < COUNT(mecanum_invalid_vectors); i++) {
         check_invalid(&mecanum_invalid_vectors[i]);
     }
-    printf("test_vectors: %u vectors, %u invalid frames, %d checks, %d failures\n",
-           (unsigned)COUNT(mecanum_vectors), (unsigned)COUNT(mecanum_invalid_vectors), checks,
-           failures);
+    printf("test_vectors: %u vectors, %u scaled values, %u invalid frames, %d checks, "
+           "%d failures\n",
+           (unsigned)COUNT(mecanum_vectors), (unsigned)COUNT(mecanum_scaled_vectors),
+           (unsigned)COUNT(mecanum_invalid_vectors), checks, failures);
 
     return failures == 0 ? 0 : 1;
 }

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 
 import pytest
+
+from tests.protocol.cbuild import CBuild, require_tool
 
 
 @pytest.fixture
@@ -26,3 +29,10 @@ def no_warnings(
         assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
 
     return guard
+
+
+@pytest.fixture(scope="session")
+def c_build(tmp_path_factory: pytest.TempPathFactory) -> CBuild:
+    """The session's C programs (compiled once each, on first use; see ``cbuild.py``)."""
+    cc = os.environ.get("CC") or require_tool("host", "cc")
+    return CBuild(tmp_path_factory.mktemp("c-build"), cc)
