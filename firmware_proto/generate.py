@@ -486,6 +486,23 @@ def protocol_header(codec: Codec) -> str:
             f"#define {prefix}_PER_NODE ({int(frame.per_node)})",
             f"#define {prefix}_CRC_BYTE ({frame.crc_byte}u)",
         ]
+    lines += [
+        "",
+        "/* The raw range of every scaled signal (the DBC's minimum and maximum): a sender",
+        " * saturates a physical value to <MSG>_<SIGNAL>_decode() of these before _encode(),",
+        " * which does not check (firmware_proto/README.md, 'Resolution and range'). */",
+    ]
+    for frame in codec.frames:
+        snake, signals = _c_names(codec, frame.name)
+        for signal_name, lay in codec.signal_layouts(frame.name).items():
+            if lay.scale == 1.0 and lay.offset == 0.0:
+                continue
+            field, c_type = signals[signal_name]
+            prefix = f"MECANUM_{snake.upper()}_{field.upper()}"
+            lines += [
+                f"#define {prefix}_RAW_MIN ({_c_literal(lay.raw_min, c_type)})",
+                f"#define {prefix}_RAW_MAX ({_c_literal(lay.raw_max, c_type)})",
+            ]
     lines += ["", "#endif", ""]
     return "\n".join(lines)
 
