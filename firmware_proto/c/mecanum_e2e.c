@@ -78,7 +78,6 @@ mecanum_counter_status_t mecanum_counter_check(mecanum_counter_checker_t *checke
                                                uint8_t *skipped)
 {
     mecanum_counter_status_t status;
-    uint8_t difference;
 
     if (skipped != NULL) {
         *skipped = 0u;
@@ -89,8 +88,8 @@ mecanum_counter_status_t mecanum_counter_check(mecanum_counter_checker_t *checke
     if (!checker->valid) {
         status = MECANUM_COUNTER_FIRST;
     } else {
-        difference = (uint8_t)((counter + MECANUM_COUNTER_MODULUS - checker->last) %
-                               MECANUM_COUNTER_MODULUS);
+        uint8_t difference = (uint8_t)((counter + MECANUM_COUNTER_MODULUS - checker->last) %
+                                       MECANUM_COUNTER_MODULUS);
         if (difference == 0u) {
             return MECANUM_COUNTER_REPEATED;
         }

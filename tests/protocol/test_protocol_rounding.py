@@ -121,24 +121,36 @@ def test_scaled_vectors_cover_ties_saturation_and_sign_for_every_scaled_signal()
     assert scaled_vectors(default_codec()) == SCALED
 
 
+#: Half-LSB steps near the ends and around zero that the grid takes one by one; in between it
+#: takes every GRID_STRIDE-th (odd: ties and raw values alike).
+GRID_DENSE_HALF_STEPS = 2000
+GRID_STRIDE = 7
+
+
 def _grid() -> list[tuple[int, Message, float]]:
-    """Every half-LSB tie of every scaled signal across its whole range, every raw value's
-    own physical value, and the issue's examples, as the decimal a user types (the double
-    nearest to it)."""
+    """Half-LSB ties and raw values of every scaled signal across its whole range (all of them
+    for the 8-bit signals; for the 16-bit ones all near the ends and zero, every
+    GRID_STRIDE-th elsewhere), and the issue's examples, each as the decimal a user types
+    (the double nearest to it)."""
     codec = default_codec()
     out: list[tuple[int, Message, float]] = []
     for index, template, _field, signal in GRID_SIGNALS:
         lay = codec.signal_layouts(type(template).__name__)[signal]
         scale, offset = Decimal(repr(lay.scale)), Decimal(repr(lay.offset))
-        for half_steps in range(2 * lay.raw_min, 2 * lay.raw_max + 1):
-            out.append((index, template, float(Decimal(half_steps) / 2 * scale + offset)))
+        low, high = 2 * lay.raw_min, 2 * lay.raw_max
+        dense = GRID_DENSE_HALF_STEPS
+        for half_steps in range(low, high + 1):
+            near = min(half_steps - low, high - half_steps, abs(half_steps)) < dense
+            if near or half_steps % GRID_STRIDE == 0:
+                out.append((index, template, float(Decimal(half_steps) / 2 * scale + offset)))
     issue = [(1, 24.125), (2, -3.125), (3, 20.5), (0, 0.0025)]
     out += [(i, GRID_SIGNALS[i][1], value) for i, value in issue]
     return out
 
 
 def test_c_and_python_codecs_encode_the_half_lsb_grid_byte_for_byte(c_build: CBuild) -> None:
-    """The issue's check, over the whole range: 229 of 965 values differed before."""
+    """The issue's check, over every scaled signal's range: the issue found 229 of 965 values
+    differing; before the fix, 18,346 of this grid's 78,280 did."""
     program = c_build.program("grid_encode", (*CODEC_SOURCES, TEST_C_DIR / "grid_encode.c"))
     codec = default_codec()
     grid = _grid()

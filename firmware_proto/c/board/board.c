@@ -156,7 +156,6 @@ static void on_command(board_t *board, uint32_t stamp_us, const uint8_t *data, u
 {
     struct mecanum_wheel_command_t msg;
     uint8_t skipped = 0u;
-    double velocity;
     double limit = board->config.max_speed_radps;
 
     if (length != MECANUM_WHEEL_COMMAND_LENGTH ||
@@ -181,7 +180,8 @@ static void on_command(board_t *board, uint32_t stamp_us, const uint8_t *data, u
     board->watchdog_deadline_us = stamp_us + board->config.command_timeout_us;
     board->watchdog_running = true;
     if (msg.mode == MECANUM_WHEEL_COMMAND_MODE_VELOCITY_CHOICE) {
-        velocity = setpoint_radps(msg.velocity_setpoint);
+        double velocity = setpoint_radps(msg.velocity_setpoint);
+
         board->setpoint_radps = board_saturate(velocity, -limit, limit);
         board->limited = fabs(velocity) > limit;
     } else {
