@@ -24,9 +24,10 @@ TEST_C_DIR = Path(__file__).resolve().parent / "c"
 TOOLCHAIN = REPO_ROOT / "tools" / "c-toolchain"
 #: The warning level of every C file of the firmware, host and target alike.
 WARNINGS = ("-Wall", "-Wextra", "-Werror", "-Wconversion", "-pedantic")
-#: Host builds: C99, and no floating-point contraction, so that the doubles are computed
-#: operation by operation as Python computes them (the trace comparison is byte for byte).
-HOST_FLAGS = ("-std=c99", *WARNINGS, "-O1", "-ffp-contract=off")
+#: Host builds (C99, or C11 for the SocketCAN program): no floating-point contraction, so that
+#: the doubles are computed operation by operation as Python computes them (the trace
+#: comparison is byte for byte).
+HOST_FLAGS = (*WARNINGS, "-O1", "-ffp-contract=off")
 CODEC_SOURCES = (C_DIR / "mecanum.c", C_DIR / "mecanum_e2e.c")
 BOARD_SOURCES = (*CODEC_SOURCES, BOARD_DIR / "board.c")
 
@@ -67,8 +68,16 @@ class CBuild:
     #: Seconds spent compiling, by program (reported by the tests that measure it).
     seconds: dict[str, float] = field(default_factory=dict)
 
-    def program(self, name: str, sources: tuple[Path, ...], *, libs: tuple[str, ...] = ()) -> Path:
-        """The binary ``name`` built from ``sources`` (with the codec and board include paths)."""
+    def program(
+        self,
+        name: str,
+        sources: tuple[Path, ...],
+        *,
+        include: tuple[Path, ...] = (),
+        std: str = "c99",
+    ) -> Path:
+        """The binary ``name`` built from ``sources`` (with the codec's, the board's and
+        ``include`` directories on the include path), in C99 unless ``std`` says otherwise."""
         if name in self.programs:
             return self.programs[name]
         binary = self.directory / name
@@ -76,16 +85,13 @@ class CBuild:
         build = subprocess.run(
             [
                 self.cc,
+                f"-std={std}",
                 *HOST_FLAGS,
-                "-I",
-                str(C_DIR),
-                "-I",
-                str(BOARD_DIR),
+                *(f"-I{d}" for d in (C_DIR, BOARD_DIR, *include)),
                 *(str(s) for s in sources),
                 "-o",
                 str(binary),
                 "-lm",
-                *libs,
             ],
             check=False,
             capture_output=True,
