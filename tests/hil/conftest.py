@@ -15,6 +15,10 @@ Fixtures:
   and a simulator started once, because each child costs tens of seconds of imports in the
   VM); stopped when the module's last test is done, their stderr shown in the report of any
   failed test of the module.
+- ``board_implementation``: the wheel boards' firmware the drive scenarios run against, once
+  each (module scope): ``python`` (``mecanum-drive sim``) and ``c`` (``board_host``, the C
+  firmware of ``firmware_proto/c/board``); ``c_board_host`` builds that program once per
+  session (``cc``, installed by ``tools/c-toolchain`` when missing).
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from typing import Any
 import can
 import pytest
 from hil_process import LoggedProcess, stop_process
+
+from tests.protocol.cbuild import BOARD_DIR, BOARD_SOURCES, CBuild, require_tool
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The interpreter children run with: the project's virtualenv, as tools/hil uses it.
@@ -47,6 +53,8 @@ _ARPHRD_CAN = 280  # /sys/class/net/<if>/type of a CAN interface (linux/if_arp.h
 _IFF_UP = 0x1  # /sys/class/net/<if>/flags bit (linux/if.h)
 
 _PROCESSES_KEY = pytest.StashKey[list[LoggedProcess]]()
+#: The wheel boards' firmware the drive scenarios run against (``board_implementation``).
+BOARD_IMPLEMENTATIONS = ("python", "c")
 
 
 def channel_required() -> bool:
@@ -197,6 +205,27 @@ def start_module_process(
     yield _start
     for process in reversed(processes):
         stop_process(process, TERMINATE_GRACE_S)
+
+
+@pytest.fixture(scope="module", params=BOARD_IMPLEMENTATIONS)
+def board_implementation(request: pytest.FixtureRequest) -> str:
+    """The board firmware a module's rig runs: ``python`` or ``c`` (the module runs once each)."""
+    implementation: str = request.param
+    return implementation
+
+
+@pytest.fixture(scope="session")
+def c_board_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``board_host`` (firmware_proto/c/board/host), built once per session."""
+    cc = os.environ.get("CC") or require_tool("host", "cc")
+    host = BOARD_DIR / "host"
+    build = CBuild(tmp_path_factory.mktemp("c-board-host"), cc)
+    return build.program(
+        "board_host",
+        (*BOARD_SOURCES, host / "motor.c", host / "board_host.c"),
+        include=(host,),
+        std="c11",
+    )
 
 
 @pytest.hookimpl(wrapper=True)

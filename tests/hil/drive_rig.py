@@ -11,6 +11,10 @@ guest (docs/hil.md): generous timeouts everywhere, state checked by polling, nev
 - :class:`TruthLog`: reads the simulator's ``--truth-log`` JSON lines as they are written.
 - :class:`Rig`: the running children and a :class:`~mecanum_drive.api.client.DriveClient`, with the
   steps the scenarios share (activate, drive, wait for rest, odometry snapshot, inject a fault).
+- :func:`simulator_args`: the simulator's command line for a board implementation: ``python``
+  (``mecanum-drive sim``, the firmware of ``mecanum_drive/sim/firmware.py``) or ``c``
+  (``board_host``, the C firmware of ``firmware_proto/c/board`` with the same motor model,
+  truth log and control socket; docs/firmware.md).
 """
 
 from __future__ import annotations
@@ -209,6 +213,77 @@ class TruthLog:
         """Every line stamped at or after monotonic time ``t``."""
         self.refresh()
         return self.records[bisect.bisect_left(self._stamps, t) :]
+
+
+#: Runs a program from the interpreter ``start_module_process`` starts children with: the
+#: child execs into ``sys.argv[1]`` (same pid, so the fixture's SIGTERM reaches the program).
+_EXEC = "import os, sys; os.execv(sys.argv[1], sys.argv[1:])"
+
+
+def simulator_args(
+    implementation: str,
+    *,
+    config_path: Path,
+    channel: str,
+    truth_path: Path,
+    truth_rate_hz: float,
+    startup: StartupScenario,
+    scenario_path: Path,
+    control_path: Path,
+    tick_hz: float,
+    board_host: Path | None = None,
+) -> tuple[list[str | Path], str | None]:
+    """The simulator's arguments and ``module`` for ``start_module_process``.
+
+    ``python``: ``mecanum-drive sim`` with the scenario file.  ``c``: the ``board_host``
+    binary (built by the ``c_board_host`` fixture) with every value from the same
+    configuration: the wheels (node id, direction, counts per wheel radian), the least-squares
+    forward kinematics of the configured geometry, the firmware section, the motor model; the
+    startup fault as ``--latch`` (it takes no YAML).  It steps its boards at 1 kHz whatever
+    ``tick_hz`` (C costs little, even under emulation).
+    """
+    if implementation == "python":
+        bus = ["--config", config_path, "--interface", "socketcan", "--channel", channel]
+        return [
+            "--log-level", "info", "sim", *bus, "--truth-log", truth_path,
+            "--truth-rate", str(truth_rate_hz), "--scenario", scenario_path,
+            "--control", control_path, "--tick-hz", str(tick_hz),
+        ], "mecanum_drive"  # fmt: skip
+    if implementation != "c":
+        raise ValueError(f"board implementation {implementation!r}: expected python or c")
+    assert board_host is not None, "the C boards need the board_host binary"
+    # (Here, not at the top: the kinematics import numpy, which the python boards' rig does
+    # not need in this process; each import costs seconds in the emulated guest.)
+    from mecanum_drive.core.kinematics import MecanumKinematics
+    from mecanum_drive.core.wheels import WHEEL_ORDER
+
+    cfg = load_config(config_path)
+    geo, fw, sim = cfg.geometry, cfg.firmware, cfg.sim
+    forward = MecanumKinematics.standard(
+        geo.wheel_radius_m,
+        geo.half_wheelbase_m,
+        geo.half_track_m,
+        radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
+    ).forward_matrix
+    args: list[str | Path] = ["-c", _EXEC, board_host, "--channel", channel]
+    for wheel in WHEEL_ORDER:
+        wcfg = cfg.wheels[wheel]
+        args += [
+            "--wheel",
+            f"{wheel.value},{wcfg.node_id},{wcfg.direction},{wcfg.counts_per_wheel_rad!r}",
+        ]
+    args += [
+        "--forward", ",".join(repr(float(x)) for x in forward.ravel()),
+        "--firmware", f"{fw.feedback_period_s!r},{fw.status_period_s!r},"
+        f"{fw.command_timeout_s!r},{fw.stop_deceleration_radps2!r}",
+        "--motor", f"{sim.motor_time_constant_s!r},{sim.max_wheel_accel_radps2!r},"
+        f"{sim.max_wheel_speed_radps!r},{sim.velocity_noise_radps!r}",
+        "--seed", str(sim.seed),
+        "--truth-log", truth_path, "--truth-rate", str(truth_rate_hz),
+        "--control", control_path,
+        "--latch", f"{startup.wheel},{startup.flag},{startup.at_s!r}",
+    ]  # fmt: skip
+    return args, None
 
 
 def relative_pose(

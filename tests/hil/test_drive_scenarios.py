@@ -44,6 +44,7 @@ from drive_rig import (
     TruthLog,
     TruthRecord,
     relative_pose,
+    simulator_args,
     wrap,
     write_guest_config,
 )
@@ -86,10 +87,13 @@ def rig(
     vcan_channel: str,
     start_module_process: Callable[..., LoggedProcess],
     tmp_path_factory: pytest.TempPathFactory,
+    board_implementation: str,
+    request: pytest.FixtureRequest,
 ) -> Iterator[Rig]:
     """The simulator and the daemon on vcan, started side by side (their imports overlap), and
-    a client connected to the daemon."""
-    directory = tmp_path_factory.mktemp("drive")
+    a client connected to the daemon; the boards' firmware is ``board_implementation``'s
+    (``python``: ``mecanum-drive sim``; ``c``: ``board_host``, built by ``c_board_host``)."""
+    directory = tmp_path_factory.mktemp(f"drive-{board_implementation}")
     config = write_guest_config(directory / "guest.yaml")
     scenario = STARTUP_FAULT.write(directory / "startup.yaml")
     truth_path = directory / "truth.jsonl"
@@ -99,25 +103,21 @@ def rig(
     socket_path = socket_dir / "drive.sock"
     control_path = socket_dir / "sim.sock"
     bus = ["--config", config, "--interface", "socketcan", "--channel", vcan_channel]
-    sim = start_module_process(
-        [
-            "--log-level",
-            "info",
-            "sim",
-            *bus,
-            "--truth-log",
-            truth_path,
-            "--truth-rate",
-            "10",
-            "--scenario",
-            scenario,
-            "--control",
-            control_path,
-            "--tick-hz",
-            str(SIM_TICK_HZ),
-        ],
-        label="sim",
+    sim_args, sim_module = simulator_args(
+        board_implementation,
+        config_path=config,
+        channel=vcan_channel,
+        truth_path=truth_path,
+        truth_rate_hz=10,
+        startup=STARTUP_FAULT,
+        scenario_path=scenario,
+        control_path=control_path,
+        tick_hz=SIM_TICK_HZ,
+        board_host=(
+            request.getfixturevalue("c_board_host") if board_implementation == "c" else None
+        ),
     )
+    sim = start_module_process(sim_args, module=sim_module, label="sim")
     daemon = start_module_process(
         ["--log-level", "info", "run", *bus, "--socket", socket_path], label="daemon"
     )
