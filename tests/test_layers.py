@@ -23,16 +23,17 @@ LAYERS: tuple[frozenset[str], ...] = tuple(
         "bus",  # the hardware port and its two ends
         "odometry",  # the feedback path's estimator
         "runtime",  # the thin shell: wiring, loop, health, replay, signals, logs
+        "telemetry",  # the drive's data as ROS 2 messages: MCAP, Foxglove
         "ipc",  # local sockets
         "api",  # the daemon's wire schema and client
         "sim",  # the simulated boards
-        "daemon jog monitor demo",  # the programs
+        "daemon jog monitor demo ros2",  # the programs
         "cli __main__",  # the command line
     )
 )
 RANK = {unit: rank for rank, layer in enumerate(LAYERS) for unit in layer}
 #: Units of one layer that are separate programs: neither imports the other.
-PROGRAMS = frozenset({"daemon", "jog", "monitor", "demo"})
+PROGRAMS = frozenset({"daemon", "jog", "monitor", "demo", "ros2"})
 #: Modules whose imports must stay in the standard library (the API client is light).
 STDLIB_ONLY = ("errors", "schema", "plain_data", "api")
 

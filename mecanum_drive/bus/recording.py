@@ -10,9 +10,13 @@ the bus's timestamp (wall-clock epoch seconds on SocketCAN and ``virtual``); sen
 stamped with the wall clock when handed over, and recorded with ``is_rx = False``.  What the host
 receives passes the kernel's id filters first: the recording holds the frames this host sees.
 
+An ``.mcap`` file is not written here: ``run --record FILE.mcap`` records ROS 2 messages, the
+frames among them (:mod:`mecanum_drive.telemetry.recorder`).
+
 Reading: :func:`read_recording` yields a recording's frames with python-can's reader for the
-extension (``can.LogReader``); a file it cannot parse is a :class:`~mecanum_drive.errors.
-UsageError` naming the file.  The replay runs the drive over them
+extension (``can.LogReader``), or, for ``.mcap``, :class:`~mecanum_drive.bus.mcap_frames.
+McapFrameReader`; a file it cannot parse is a :class:`~mecanum_drive.errors.UsageError` naming
+the file.  The replay runs the drive over them
 (:class:`~mecanum_drive.bus.replay.ReplayHardware`, :mod:`mecanum_drive.runtime.replay`).
 """
 
@@ -33,15 +37,24 @@ from mecanum_drive.errors import UsageError
 
 log = logging.getLogger(__name__)
 
-#: File extensions a recording may have (python-can's writer/reader chosen by it).
-RECORDING_SUFFIXES = (".log", ".asc", ".blf")
+#: File extensions python-can writes and reads (its writer/reader chosen by it).
+CAN_LOG_SUFFIXES = (".log", ".asc", ".blf")
+#: The MCAP recording (ROS 2 messages, the CAN frames among them).
+MCAP_SUFFIX = ".mcap"
+#: File extensions a recording may have.
+RECORDING_SUFFIXES = (*CAN_LOG_SUFFIXES, MCAP_SUFFIX)
 #: Frames waiting for the writer at most; more are dropped and counted.
 QUEUE_FRAMES = 100_000
 _STOP = object()
 
 
 #: What each extension holds, for messages.
-_FORMATS = {".log": "candump log", ".asc": "Vector ASC log", ".blf": "Vector BLF file"}
+_FORMATS = {
+    ".log": "candump log",
+    ".asc": "Vector ASC log",
+    ".blf": "Vector BLF file",
+    ".mcap": "MCAP file",
+}
 
 
 def check_recording_path(path: Path, option: str, *, for_writing: bool) -> None:
@@ -54,7 +67,7 @@ def check_recording_path(path: Path, option: str, *, for_writing: bool) -> None:
     if path.suffix.lower() not in RECORDING_SUFFIXES:
         raise UsageError(
             f"{option}: got {shown}, expected a file ending in "
-            f"{', '.join(RECORDING_SUFFIXES)} (candump log, Vector ASC or BLF)"
+            f"{', '.join(RECORDING_SUFFIXES)} (candump log, Vector ASC or BLF, MCAP)"
         )
     if not for_writing:
         if not path.exists():
@@ -75,7 +88,7 @@ def check_recording_path(path: Path, option: str, *, for_writing: bool) -> None:
 class TrafficRecorder:
     """Writes every frame handed to it to a python-can log file (see the module docstring).
 
-    :param path: the file; its extension picks the format.
+    :param path: the file; its extension picks the format (``.log``, ``.asc``, ``.blf``).
     :param channel: channel name written for frames that carry none.
     """
 
@@ -83,6 +96,8 @@ class TrafficRecorder:
         self, path: Path, *, channel: str = "can0", queue_frames: int = QUEUE_FRAMES
     ) -> None:
         check_recording_path(path, "--record", for_writing=True)
+        if path.suffix.lower() not in CAN_LOG_SUFFIXES:
+            raise UsageError(f"--record: {str(path)!r} is not a python-can log (.log, .asc, .blf)")
         try:
             self._writer: Any = can.Logger(str(path))
         except (OSError, ValueError) as exc:
@@ -158,7 +173,8 @@ class TrafficRecorder:
 
 
 def read_recording(path: Path, option: str = "FILE") -> Iterator[can.Message]:
-    """The frames of a recording, in file order (python-can's ``can.LogReader``).
+    """The frames of a recording, in file order (python-can's ``can.LogReader``; an MCAP file's
+    in log-time order).
 
     The file is checked and opened now; its frames are parsed as they are taken.
 
@@ -168,7 +184,14 @@ def read_recording(path: Path, option: str = "FILE") -> Iterator[can.Message]:
     """
     check_recording_path(path, option, for_writing=False)
     try:
-        reader = can.LogReader(str(path))
+        if path.suffix.lower() == MCAP_SUFFIX:
+            from mecanum_drive.bus.mcap_frames import McapFrameReader
+
+            reader: Any = McapFrameReader(path)
+        else:
+            reader = can.LogReader(str(path))
+    except UsageError:
+        raise
     except Exception as exc:  # python-can's readers raise whatever opening hits
         raise _unreadable(path, option, 0, exc) from exc
     return _frames(reader, path, option)
@@ -197,6 +220,5 @@ def _unreadable(path: Path, option: str, frames: int, exc: Exception) -> UsageEr
     what = _FORMATS.get(path.suffix.lower(), "recording")
     where = "" if frames == 0 else f" after {frames} frame{'s' if frames != 1 else ''}"
     detail = " ".join(str(exc).split()) or type(exc).__name__
-    return UsageError(
-        f"{option}: {str(path)!r} is not a {what} python-can can read{where}: {detail}"
-    )
+    reader = "the MCAP reader" if path.suffix.lower() == MCAP_SUFFIX else "python-can"
+    return UsageError(f"{option}: {str(path)!r} is not a {what} {reader} can read{where}: {detail}")

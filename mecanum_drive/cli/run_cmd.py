@@ -4,7 +4,8 @@ Runs until SIGTERM, SIGINT or SIGHUP, then shuts down safely (zero commands, DIS
 socket removed) and exits 0.  Exit status 78: configuration error at start (a message naming the
 key, no traceback; systemd's ``RestartPreventExitStatus=78`` keeps it from restarting in a loop);
 1: runtime fault (bus, a dead thread, a stalled loop), after the same safe shutdown; 2: a bad
-argument.  Logs at info by default: the startup line says what runs where.
+argument (an ``--record FILE.mcap`` or ``--foxglove`` whose extra is not installed, too).  Logs
+at info by default: the startup line says what runs where.
 """
 
 from __future__ import annotations
@@ -45,7 +46,23 @@ def register(subparsers: Any) -> None:
         "--record",
         type=Path,
         metavar="FILE",
-        help="write every CAN frame (received and sent) to FILE: candump .log, .asc or .blf",
+        help="write every CAN frame (received and sent) to FILE: candump .log, .asc or .blf; "
+        "or to FILE.mcap the frames and the drive's odometry, joint states, diagnostics, "
+        "commanded twist (and with --simulate the ground truth) as ROS 2 messages "
+        "(needs the mcap extra; docs/ros2.md)",
+    )
+    parser.add_argument(
+        "--foxglove",
+        type=_listen_address,
+        metavar="[HOST:]PORT",
+        help="serve the Foxglove live view (the channels of an .mcap recording) on a websocket "
+        "at PORT, on loopback unless HOST is given (needs the foxglove extra; docs/ros2.md)",
+    )
+    parser.add_argument(
+        "--sim-control",
+        metavar="SOCKET",
+        help="with --simulate: serve the simulator's control socket at SOCKET, for "
+        "'mecanum-drive sim-inject --control SOCKET'",
     )
     parser.add_argument(
         "--socket",
@@ -55,14 +72,34 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=_run, default_log_level=LONG_RUNNING_LOG_LEVEL)
 
 
+def _listen_address(text: str) -> Any:
+    from mecanum_drive.telemetry.foxglove_sink import parse_listen_address
+
+    try:
+        return parse_listen_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 def _run(args: argparse.Namespace) -> int:
-    from mecanum_drive.bus.recording import check_recording_path
+    from mecanum_drive.bus.recording import MCAP_SUFFIX, check_recording_path
     from mecanum_drive.daemon.app import Daemon, DaemonSettings
+    from mecanum_drive.errors import UsageError
 
     refuse_unconfigurable_bus_options(args, "run")
+    if args.sim_control is not None and not args.simulate:
+        raise UsageError("--sim-control: only with --simulate (the simulator runs in the daemon)")
     cfg = load_with_overrides(args)
     if args.record is not None:
         check_recording_path(args.record, "--record", for_writing=True)
+        if args.record.suffix.lower() == MCAP_SUFFIX:
+            from mecanum_drive.telemetry.mcap_sink import check_available
+
+            check_available()
+    if args.foxglove is not None:
+        from mecanum_drive.telemetry.foxglove_sink import check_available as foxglove_available
+
+        foxglove_available()
     socket_path = os.path.abspath(args.socket) if args.socket else None
     daemon = Daemon(
         DaemonSettings(
@@ -72,6 +109,8 @@ def _run(args: argparse.Namespace) -> int:
             socket_path=socket_path,
             simulate_on_configured_bus=getattr(args, "interface", None) is not None
             or getattr(args, "channel", None) is not None,
+            foxglove=args.foxglove,
+            sim_control=os.path.abspath(args.sim_control) if args.sim_control else None,
         )
     )
     daemon.run()

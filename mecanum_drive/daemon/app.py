@@ -5,8 +5,11 @@ Start-up order (each step needs the one before; each is undone in reverse by ``s
 
 1. the socket is bound (a bad ``daemon:`` section fails here, before the bus is touched);
 2. with ``simulate``, the simulated firmware on python-can's ``virtual`` bus (a channel name
-   unique to this process), in this process;
-3. the traffic recorder (``--record``);
+   unique to this process), in this process, and its control socket with ``--sim-control``
+   (``mecanum-drive sim-inject``);
+3. the recorders: the traffic recorder (``--record FILE.log|.asc|.blf``), or the telemetry
+   recorder (:mod:`mecanum_drive.telemetry.recorder`) for ``--record FILE.mcap`` and the
+   Foxglove live view (``--foxglove``), one recorder for both;
 4. the bus (kernel id filters) and the drive wired on it
    (:func:`~mecanum_drive.runtime.drive.build_drive`: the hardware port
    :class:`~mecanum_drive.bus.can_port.CanDriveHardware`, the odometry
@@ -19,7 +22,7 @@ while control cycles advance, sends ``STATUS=`` periodically, and turns a dead s
 simulator thread, or a control loop that stopped cycling, into a runtime fault.  SIGTERM, SIGINT
 and SIGHUP (:mod:`mecanum_drive.runtime.signals`) end the main loop; shutdown always runs:
 ``STOPPING=1``, the server closes, the loop's safe shutdown (zero commands, DISARM, bus
-closed), the recorder flushes, the simulator stops.
+closed), the recorders flush (the shutdown's frames included), the simulator stops.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import os
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -50,11 +54,16 @@ from mecanum_drive.runtime.log_format import startup_message
 from mecanum_drive.runtime.signals import STOP_SIGNALS, ExitRequest, signal_name
 
 if TYPE_CHECKING:
+    import can
+
     from mecanum_drive.bus.can_port import CanDriveHardware
     from mecanum_drive.bus.recording import TrafficRecorder
     from mecanum_drive.runtime.drive import Drive
     from mecanum_drive.runtime.loop import DriveLoop
+    from mecanum_drive.sim.control import SimControlServer
     from mecanum_drive.sim.runner import SimRunner
+    from mecanum_drive.telemetry.foxglove_sink import ListenAddress
+    from mecanum_drive.telemetry.recorder import TelemetryRecorder
 
 log = logging.getLogger(__name__)
 
@@ -81,10 +90,13 @@ class DaemonSettings:
 
     :param cfg: the validated configuration (command-line overrides applied).
     :param simulate: run the simulated firmware in this process.
-    :param record: write every CAN frame to this file (``.log``, ``.asc``, ``.blf``).
+    :param record: write every CAN frame to this file (``.log``, ``.asc``, ``.blf``), or, to an
+        ``.mcap`` file, the frames and the drive's data as ROS 2 messages.
     :param socket_path: overrides ``daemon.socket_path``.
     :param simulate_on_configured_bus: simulate on ``cfg.can`` (e.g. vcan0) instead of a
         ``virtual`` channel of this process.
+    :param foxglove: serve the Foxglove live view there.
+    :param sim_control: serve the simulator's control socket there (with ``simulate``).
     """
 
     cfg: RobotConfig
@@ -92,6 +104,8 @@ class DaemonSettings:
     record: Path | None = None
     socket_path: str | None = None
     simulate_on_configured_bus: bool = False
+    foxglove: ListenAddress | None = None
+    sim_control: str | None = None
 
 
 def simulation_channel() -> str:
@@ -207,7 +221,9 @@ class Daemon:
         # A plain flag and a self-pipe, never a lock (see runtime/signals.py).
         self._exit = ExitRequest(HANDLED_SIGNALS)
         self.sim: SimRunner | None = None
+        self.sim_control: SimControlServer | None = None
         self.recorder: TrafficRecorder | None = None
+        self.telemetry: TelemetryRecorder | None = None
         self.drive: Drive[CanDriveHardware] | None = None
         self.hardware: CanDriveHardware | None = None
         self.odometry: OdometryFeed | None = None
@@ -297,16 +313,20 @@ class Daemon:
         # 2. The simulated firmware.
         if self.simulate:
             self.sim = self._start_simulator()
-        # 3. The recorder.
-        if self.settings.record is not None:
-            from mecanum_drive.bus.recording import TrafficRecorder
-
-            self.recorder = TrafficRecorder(self.settings.record, channel=cfg.can.channel)
-            log.info("recording CAN traffic to %s", self.settings.record)
+        # 3. The recorders.
+        self._start_recorders()
+        telemetry = self.telemetry
         # 4. The bus and the drive on it: hardware port, odometry feed, control loop.
-        drive = build_drive(cfg, open_drive_bus(cfg), on_frame=self.recorder)
+        drive = build_drive(
+            cfg,
+            open_drive_bus(cfg),
+            on_frame=self._frame_hook(),
+            observers=(telemetry.observe,) if telemetry is not None else (),
+        )
         self.drive = drive
         self.hardware, self.odometry, self.loop = drive.hardware, drive.odometry, drive.loop
+        if telemetry is not None:
+            telemetry.attach(drive.odometry, drive.loop.health)
         # 5. The control loop runs.
         drive.start()
         self._wait_for_cycles()
@@ -336,7 +356,74 @@ class Daemon:
         )
         runner.start()
         log.info("simulated firmware on %s:%s", can_cfg.interface, can_cfg.channel)
+        if self.settings.sim_control is not None:
+            from mecanum_drive.sim.control import SimControlServer
+
+            try:
+                self.sim_control = SimControlServer(self.settings.sim_control, runner)
+            except BaseException:
+                runner.stop()
+                raise
+            self.sim_control.start()
+            log.info(
+                "simulator control socket %s (mecanum-drive sim-inject)", self.sim_control.path
+            )
         return runner
+
+    def _start_recorders(self) -> None:
+        """The traffic recorder for a python-can log, the telemetry recorder for an MCAP file
+        and for the Foxglove live view."""
+        from mecanum_drive.bus.recording import MCAP_SUFFIX
+
+        cfg, record, foxglove = self.cfg, self.settings.record, self.settings.foxglove
+        mcap = record is not None and record.suffix.lower() == MCAP_SUFFIX
+        if record is not None and not mcap:
+            from mecanum_drive.bus.recording import TrafficRecorder
+
+            self.recorder = TrafficRecorder(record, channel=cfg.can.channel)
+            log.info("recording CAN traffic to %s", record)
+        if not mcap and foxglove is None:
+            return
+        from mecanum_drive.telemetry.messages import CHANNELS, GROUND_TRUTH
+        from mecanum_drive.telemetry.recorder import Sink, TelemetryRecorder
+
+        channels = [c for c in CHANNELS if self.sim is not None or c is not GROUND_TRUTH]
+        sinks: list[Sink] = []
+        try:
+            if mcap:
+                from mecanum_drive.telemetry.mcap_sink import McapSink
+
+                assert record is not None
+                sinks.append(McapSink(record, channels))
+                log.info("recording ROS 2 messages to %s", record)
+            if foxglove is not None:
+                from mecanum_drive.telemetry.foxglove_sink import FoxgloveSink
+
+                server = FoxgloveSink(foxglove, channels, cfg.robot_name)
+                sinks.append(server)
+                log.info("Foxglove live view on ws://%s", server.address)
+            self.telemetry = TelemetryRecorder(
+                cfg,
+                sinks,
+                truth=self.sim.truth if self.sim is not None else None,
+                channel_name=cfg.can.channel,
+            )
+        except BaseException:
+            for sink in sinks:
+                sink.close()
+            raise
+
+    def _frame_hook(self) -> Callable[[can.Message], None] | None:
+        """What the hardware port calls with every frame: the recorders there are."""
+        hooks = [h for h in (self.recorder, self.telemetry) if h is not None]
+        if len(hooks) < 2:
+            return hooks[0] if hooks else None
+
+        def both(msg: can.Message) -> None:
+            for hook in hooks:
+                hook(msg)
+
+        return both
 
     def _wait_for_cycles(self) -> None:
         assert self.loop is not None
@@ -402,6 +489,8 @@ class Daemon:
             # closes them itself when it fails, so there is nothing half-built to close).
             ("control loop", self.drive.stop if self.drive else None),
             ("recorder", self.recorder.close if self.recorder else None),
+            ("telemetry", self.telemetry.close if self.telemetry else None),
+            ("simulator control", self.sim_control.stop if self.sim_control else None),
             ("simulator", self.sim.stop if self.sim else None),
         ]
         for name, step in steps:

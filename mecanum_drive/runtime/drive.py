@@ -20,7 +20,7 @@ from mecanum_drive.bus.port import DriveHardware
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.odometry.estimator import Odometry
 from mecanum_drive.odometry.feed import OdometryFeed
-from mecanum_drive.runtime.loop import DriveLoop
+from mecanum_drive.runtime.loop import CycleObserver, DriveLoop
 
 HardwareT = TypeVar("HardwareT", bound=DriveHardware)
 
@@ -53,16 +53,21 @@ def wire_drive(
     *,
     clock: Callable[[], float] = time.monotonic,
     realtime: bool = True,
+    observers: tuple[CycleObserver, ...] = (),
 ) -> Drive[HardwareT]:
     """The odometry feed and the control loop on ``hardware``; not started.
 
     :param clock: the loop's clock, s (the replay's is the recording's).
     :param realtime: apply ``control.realtime_*`` to the loop thread when it starts.
+    :param observers: more cycle observers, called after the odometry feed (the daemon's
+        telemetry recorder: it reads the feed's estimate of the same cycle).
     :raises ConfigError: the odometry's configuration is inconsistent (``hardware`` is left to
         the caller).
     """
     odometry = OdometryFeed(Odometry.from_config(cfg))
-    loop = DriveLoop(cfg, hardware, clock=clock, observers=(odometry,), realtime=realtime)
+    loop = DriveLoop(
+        cfg, hardware, clock=clock, observers=(odometry, *observers), realtime=realtime
+    )
     return Drive(hardware, odometry, loop)
 
 
@@ -72,6 +77,7 @@ def build_drive(
     *,
     on_frame: Callable[[can.Message], None] | None = None,
     realtime: bool = True,
+    observers: tuple[CycleObserver, ...] = (),
 ) -> Drive[CanDriveHardware]:
     """The drive on an open CAN bus (the daemon's and ``jog --direct``'s); not started.
 
@@ -79,6 +85,7 @@ def build_drive(
 
     :param bus: an open bus (:func:`mecanum_drive.bus.can_port.open_drive_bus`).
     :param on_frame: called with every frame received and sent (the recorder).
+    :param observers: more cycle observers (see :func:`wire_drive`).
     :raises ConfigError: the odometry's configuration is inconsistent.
     """
     try:
@@ -87,7 +94,7 @@ def build_drive(
         bus.shutdown()
         raise
     try:
-        return wire_drive(cfg, hardware, realtime=realtime)
+        return wire_drive(cfg, hardware, realtime=realtime, observers=observers)
     except BaseException:
         hardware.close()
         raise
