@@ -56,6 +56,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.cli.jog_cmd",
     "mecanum_drive.cli.sim_cmd",
     "mecanum_drive.cli.sim_inject_cmd",
+    "mecanum_drive.cli.ros2_cmd",
 )
 
 LOG_LEVELS: tuple[str, ...] = ("debug", "info", "warning", "error")

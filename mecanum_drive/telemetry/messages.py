@@ -131,31 +131,31 @@ def odometry_message(
     :returns: None when a value is missing or not finite (a NaN must not reach a consumer).
     """
     pose, twist = odometry.get("pose") or {}, odometry.get("twist") or {}
-    x, y, theta = pose.get("x"), pose.get("y"), pose.get("theta")
-    vx, vy, wz = twist.get("vx"), twist.get("vy"), twist.get("wz")
+    raw: list[Any] = [pose.get("x"), pose.get("y"), pose.get("theta")]
+    raw += [twist.get("vx"), twist.get("vy"), twist.get("wz")]
     pose_cov = list(odometry.get("pose_covariance") or [0.0] * 36)
     twist_cov = list(odometry.get("twist_covariance") or [0.0] * 36)
-    if not _finite((x, y, theta, vx, vy, wz, *pose_cov, *twist_cov)):
+    if not _finite((*raw, *pose_cov, *twist_cov)):
         return None
     if len(pose_cov) != 36 or len(twist_cov) != 36:
         return None
-    assert theta is not None  # _finite checked it is a number
+    x, y, theta, vx, vy, wz = (float(v) for v in raw)
     return {
         "header": header(stamp_ns, frame_id or str(odometry.get("frame_id") or "odom")),
         "child_frame_id": child_frame_id or str(odometry.get("child_frame_id") or "base_link"),
         "pose": {
             "pose": {
                 "position": {"x": x, "y": y, "z": 0.0},
-                "orientation": _yaw_quaternion(float(theta)),
+                "orientation": _yaw_quaternion(theta),
             },
-            "covariance": pose_cov,
+            "covariance": [float(v) for v in pose_cov],
         },
         "twist": {
             "twist": {
                 "linear": {"x": vx, "y": vy, "z": 0.0},
                 "angular": {"x": 0.0, "y": 0.0, "z": wz},
             },
-            "covariance": twist_cov,
+            "covariance": [float(v) for v in twist_cov],
         },
     }
 
