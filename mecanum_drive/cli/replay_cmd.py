@@ -1,8 +1,9 @@
 """``mecanum-drive replay FILE``: re-run the odometry offline over a recorded CAN log.
 
-Reads a ``run --record`` file (candump ``.log``, ``.asc``, ``.blf``) with python-can's
-``can.LogReader``, feeds the received wheel feedback to the odometry as the live loop does, with
-the frames' timestamps as time (:func:`mecanum_drive.runtime.replay.replay_odometry`), and writes
+Reads a ``run --record`` file (candump ``.log``, ``.asc``, ``.blf`` with python-can's
+``can.LogReader``; the CAN frames of an ``.mcap`` recording with the MCAP reader, the ``mcap``
+extra), feeds the received wheel feedback to the odometry as the live loop does, with the
+frames' timestamps as time (:func:`mecanum_drive.runtime.replay.replay_odometry`), and writes
 the track: CSV to stdout, or ``--output`` as ``.csv`` or ``.json``.  A summary goes to stderr.
 Exit status 0; 2 when the file cannot be used (missing, not a recording python-can can read, no
 frame of this robot's boards in it); 78 when the configuration or ``--output`` cannot be used.
@@ -34,7 +35,8 @@ def register(subparsers: Any) -> None:
         "replay",
         help="re-run the odometry offline over a recorded CAN log (run --record)",
         description="Re-run the odometry over the wheel feedback of a CAN recording (candump "
-        ".log, .asc or .blf), with the frames' timestamps as time, and print or write the track.",
+        ".log, .asc, .blf, or the frames of an .mcap recording), with the frames' timestamps "
+        "as time, and print or write the track.",
     )
     parser.add_argument("file", type=Path, metavar="FILE", help="the recording")
     add_config_option(parser)

@@ -136,6 +136,7 @@ class DriveNode(Node):
         super().__init__(settings.node_name, context=context)
         self._cfg = settings.cfg
         self._commands = commands
+        self._period_s = 1.0 / float(info.get("loop_hz", settings.cfg.control.loop_hz))
         self.robot_name = str(info.get("robot_name", settings.cfg.robot_name))
         self.params = self._declare_parameters(info)
         p = self.params
@@ -331,16 +332,19 @@ class DriveNode(Node):
         success: Callable[[str], bool],
         wait_s: float = 1.0,
     ) -> tuple[bool, str]:
-        """Send a state request, then wait (up to ``wait_s``, and at least two control cycles,
+        """Send a state request, then wait (up to ``wait_s``, and at least two control periods,
         since requests apply at the next cycle) for the state it leads to."""
         client = self._commands
-        cycles = _cycles(client.health())
         send()
-        deadline = time.monotonic() + wait_s
+        sent_s = time.monotonic()
+        deadline = sent_s + wait_s
+        # The daemon reuses a health snapshot for up to HEALTH_CACHE_S (20 ms): a snapshot read
+        # that long after two cycles has seen the request applied.
+        settle_s = 2.0 * self._period_s + 0.025
         while True:
             health = client.health()
             state, reason = str(health.get("state")), str(health.get("reason", ""))
-            settled = _cycles(health) >= cycles + 2
+            settled = time.monotonic() - sent_s >= settle_s
             if settled and (done(state, reason) or time.monotonic() > deadline):
                 return success(state), f"{state}: {reason}"
             time.sleep(SERVICE_POLL_S)
@@ -405,12 +409,6 @@ class DriveNode(Node):
         return m.diagnostic_status(
             level, f"{m.DIAGNOSTIC_PREFIX}: ros2 bridge", message, self.robot_name, values
         )
-
-
-def _cycles(health: Mapping[str, Any]) -> int:
-    loop = health.get("loop") or {}
-    cycles = loop.get("cycles") if isinstance(loop, Mapping) else None
-    return int(cycles) if isinstance(cycles, int) else 0
 
 
 def _trigger(handler: Callable[[], tuple[bool, str]]) -> Callable[[Any, Any], Any]:

@@ -15,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 NS_PER_S = 1_000_000_000
+#: Tries of :meth:`StampMap.read`.
+READS = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,11 +34,18 @@ class StampMap:
         target_ns: Callable[[], int],
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
     ) -> StampMap:
-        """The offset now: the target clock read between two monotonic reads (their mean)."""
-        before = monotonic_ns()
-        target = target_ns()
-        after = monotonic_ns()
-        return cls(target - (before + after) // 2)
+        """The offset now: the target clock read between two monotonic reads (their mean), the
+        tightest of :data:`READS` tries (a thread preempted between two reads would be off by
+        half the time it lost)."""
+        best: tuple[int, int] | None = None
+        for _ in range(READS):
+            before = monotonic_ns()
+            target = target_ns()
+            after = monotonic_ns()
+            if best is None or after - before < best[0]:
+                best = (after - before, target - (before + after) // 2)
+        assert best is not None
+        return cls(best[1])
 
     def to_ns(self, monotonic_s: float) -> int:
         """A monotonic stamp (s) on the target clock (ns).

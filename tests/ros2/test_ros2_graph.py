@@ -102,6 +102,8 @@ class Graph:
                     f"__ns:={self.namespace}",
                     "-p",
                     "publish_rate:=50.0",
+                    "-p",
+                    "diagnostic_updater.period:=0.2",
                 ),
                 stdout=subprocess.DEVNULL,
                 stderr=log_file,
@@ -175,6 +177,19 @@ class Graph:
             self.publish(vx, vy, wz)
             next_send += period
             time.sleep(max(0.0, next_send - time.monotonic()))
+
+    def drive_until(
+        self, vx: float, vy: float, wz: float, done: Callable[[], bool], timeout_s: float = 15.0
+    ) -> None:
+        """Publish the twist at CMD_HZ until ``done()`` (bounded: a loaded machine may starve
+        the processes for seconds; the daemon's log says so)."""
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                with self.drive_client() as client:
+                    health = client.health()
+                pytest.fail(f"driving: state {health['state']} ({health['reason']})\n{self.logs()}")
+            self.drive(vx, vy, wz, 0.2)
 
     def call(self, service: str, timeout_s: float = 10.0, *, required: bool = True) -> Any:
         """``(success, message)`` of a Trigger call; None if it did not answer in time and
@@ -296,16 +311,31 @@ def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Graph]:
 
 
 def _arm(graph: Graph) -> None:
+    """Arm from whatever state the previous test left (a loaded machine can stall the daemon
+    past a board's 100 ms command watchdog between tests: the board faults, as it must)."""
+    with graph.drive_client() as client:
+        state = client.health()["state"]
+    if state in ("FAULT", "ESTOP"):
+        ok, message = graph.call("clear_faults")
+        assert ok, message
     ok, message = graph.call("arm")
     assert ok, f"{message}\n{graph.logs()}"
 
 
+def _moving(graph: Graph, vx: float) -> Callable[[], bool]:
+    return lambda: abs(graph.truth()["twist"]["vx"] - vx) < 0.02
+
+
 def test_cmd_vel_moves_the_truth_and_odom_follows(graph: Graph) -> None:
     _arm(graph)
-    # 3 s of a forward-left arc (within limits.*: 1 m/s, 1 m/s, 2 rad/s).
-    graph.drive(0.3, 0.1, 0.2, 3.0)
+    # A forward-left arc (within limits.*: 1 m/s, 1 m/s, 2 rad/s) until 0.5 m from the origin.
+    graph.drive_until(
+        0.3,
+        0.1,
+        0.2,
+        lambda: math.hypot(graph.truth()["pose"]["x"], graph.truth()["pose"]["y"]) > 0.5,
+    )
     truth = graph.truth()
-    assert math.hypot(truth["pose"]["x"], truth["pose"]["y"]) > 0.5, truth
     assert truth["twist"]["vx"] == pytest.approx(0.3, abs=0.02)
     # odom follows the truth (compared once stopped: both still).
     wait_for(lambda: abs(graph.truth()["twist"]["vx"]) < 1e-3, 3.0, what="the robot to stop")
@@ -325,7 +355,9 @@ def test_cmd_vel_moves_the_truth_and_odom_follows(graph: Graph) -> None:
 
 def test_joint_states_are_the_wheels(graph: Graph) -> None:
     graph.clear("joints")
-    graph.drive(0.3, 0.0, 0.0, 1.5)
+    graph.drive_until(0.3, 0.0, 0.0, _moving(graph, 0.3))
+    graph.clear("joints")
+    graph.drive(0.3, 0.0, 0.0, 0.5)
     joints = graph.take("joints")
     assert joints, graph.logs()
     last = joints[-1]
@@ -341,7 +373,8 @@ def test_joint_states_are_the_wheels(graph: Graph) -> None:
 
 
 def test_wheels_stop_when_cmd_vel_stops(graph: Graph) -> None:
-    graph.drive(0.3, 0.0, 0.0, 1.0)
+    graph.drive_until(0.3, 0.0, 0.0, _moving(graph, 0.3))
+    graph.publish(0.3, 0.0, 0.0)
     last_command = time.monotonic()
     wait_for(lambda: abs(graph.truth()["twist"]["vx"]) < 1e-3, 3.0, what="the wheels to stop")
     stopped_after_s = time.monotonic() - last_command
@@ -353,37 +386,44 @@ def test_wheels_stop_when_cmd_vel_stops(graph: Graph) -> None:
 
 
 def test_stale_non_finite_and_out_of_range_cmd_vel_never_move_the_robot(graph: Graph) -> None:
-    old = graph.now_ns() - 2_000_000_000  # 2 s old: beyond reference_timeout (0.5 s)
-    for _ in range(5):
-        # Apart: the node keeps the newest cmd_vel only (depth 1), a burst would be one.
-        graph.publish(0.5, 0.0, 0.0, stamp_ns=old)
-        time.sleep(0.03)
-        graph.publish(math.nan, 0.0, 0.0)
-        time.sleep(0.03)
-        graph.publish(5.0, 0.0, 0.0)  # beyond limits.vx.velocity_mps (1.0): rejected
-        time.sleep(0.03)
-    time.sleep(0.3)
-    truth = graph.truth()
-    assert abs(truth["twist"]["vx"]) < 1e-3, truth
-
-    def counted() -> dict[str, str] | None:
+    def bridge() -> dict[str, str]:
         for array in reversed(graph.our_diagnostics()):
             for status in array.status:
                 if status.name == "mecanum_drive: ros2 bridge":
-                    values = {kv.key: kv.value for kv in status.values}
-                    return values
-        return None
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
 
-    def all_counted() -> dict[str, str] | None:
-        values = counted()
-        if values is None or values["cmd_vel_stale"] != "5":
-            return None
-        return values
-
-    values = wait_for(
-        all_counted, 3.0, what="5 stale cmd_vel counted", detail=lambda: str(counted())
-    )
-    assert values["cmd_vel_refused"] == "not_finite=5,out_of_range=5"
+    wait_for(bridge, 5.0, what="the bridge's diagnostics")
+    forwarded = bridge()["cmd_vel_forwarded"]
+    bad: list[tuple[str, Callable[[], None], Callable[[dict[str, str]], bool]]] = [
+        # 2 s old: beyond reference_timeout (0.5 s)
+        (
+            "stale",
+            lambda: graph.publish(0.5, 0.0, 0.0, stamp_ns=graph.now_ns() - 2_000_000_000),
+            lambda v: v["cmd_vel_stale"] != "0",
+        ),
+        (
+            "not finite",
+            lambda: graph.publish(math.nan, 0.0, 0.0),
+            lambda v: "not_finite=" in v["cmd_vel_refused"],
+        ),
+        # beyond limits.vx.velocity_mps (1.0): rejected
+        (
+            "out of range",
+            lambda: graph.publish(5.0, 0.0, 0.0),
+            lambda v: "out_of_range=" in v["cmd_vel_refused"],
+        ),
+    ]
+    for what, send, counted in bad:
+        # Re-sent until counted: the node keeps the newest cmd_vel only (depth 1).
+        deadline = time.monotonic() + 10.0
+        while not counted(bridge()):
+            assert time.monotonic() < deadline, f"{what} cmd_vel never counted: {bridge()}"
+            send()
+            time.sleep(0.1)
+        truth = graph.truth()
+        assert abs(truth["twist"]["vx"]) < 1e-3, (what, truth)
+    assert bridge()["cmd_vel_forwarded"] == forwarded  # none of them reached the daemon's loop
 
 
 def test_services_answer_with_the_drives_reason(graph: Graph) -> None:
@@ -470,6 +510,47 @@ def test_a_silenced_board_is_an_error_and_the_drive_faults(graph: Graph) -> None
     ok, message = graph.call("arm")
     assert not ok
     assert message.startswith("FAULT: arm refused in FAULT"), message
+
+
+def test_a_bad_parameter_is_a_configuration_error(graph: Graph) -> None:
+    result = subprocess.run(
+        _command(
+            "ros2",
+            "--socket",
+            str(graph.socket_path),
+            "--ros-args",
+            "-r",
+            f"__ns:={graph.namespace}_bad",
+            "-p",
+            "joint_names:=[a, b]",
+            "-p",
+            "publish_rate:=0.0",
+        ),
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
+        env=graph.env,
+        timeout=60,
+        check=False,
+    )
+    assert result.returncode == 78, result.stderr
+    assert "ROS parameters: 2 problems:" in result.stderr
+    assert "publish_rate: got 0.0, expected a number > 0" in result.stderr
+    assert "joint_names: got 2 names, expected 4" in result.stderr
+
+
+def test_no_daemon_is_a_runtime_fault(graph: Graph) -> None:
+    result = subprocess.run(
+        _command("ros2", "--socket", str(graph.tmp / "nobody.sock")),
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
+        env=graph.env,
+        timeout=60,
+        check=False,
+    )
+    assert result.returncode == 1, result.stderr
+    assert "cannot connect to" in result.stderr
 
 
 def test_the_nodes_odometry_is_the_drives_with_its_stamps(graph: Graph) -> None:

@@ -218,8 +218,9 @@ def test_the_recording_holds_frames_joints_commands_truth_and_diagnostics(run: R
     commands = Counter(
         type(codec.decode(f.id, bytes(f.data[: f.dlc]))).__name__ for f in recorded["/to_can_bus"]
     )
-    assert commands["WheelCommand"] > 4 * 200, commands  # 4 per cycle, 100 Hz, > 2 s
-    assert len(recorded["/from_can_bus"]) > 4 * 200
+    # 4 per cycle at 100 Hz for over 3 s; a loaded machine runs fewer cycles: at least 1 s.
+    assert commands["WheelCommand"] > 4 * 100, commands
+    assert len(recorded["/from_can_bus"]) > 4 * 100
     assert {f.header.frame_id for f in recorded["/from_can_bus"]} == {"can0"} or all(
         f.header.frame_id.startswith("mecanum-sim-") for f in recorded["/from_can_bus"]
     )

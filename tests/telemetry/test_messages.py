@@ -222,10 +222,12 @@ def test_every_channel_type_has_a_complete_definition() -> None:
         assert schema_text(channel.type_name).endswith("\n")
 
 
-def test_stamp_map_reads_the_offset_between_the_reads() -> None:
-    # Monotonic reads 100 and 110 ns around a target read of 5000: offset 5000 - 105.
-    reads = iter([100, 110])
-    stamps = StampMap.read(lambda: 5000, lambda: next(reads))
+def test_stamp_map_reads_the_offset_between_the_tightest_reads() -> None:
+    # Three tries; the second has the tightest monotonic reads (100, 110) around its target
+    # read (5000): offset 5000 - 105.  The others were preempted (gaps of 900 and 50 ns).
+    reads = iter([0, 900, 100, 110, 200, 250])
+    targets = iter([4000, 5000, 6000])
+    stamps = StampMap.read(lambda: next(targets), lambda: next(reads))
     assert stamps.offset_ns == 4895
     assert stamps.to_ns(2.0) == 2_000_004_895
     with pytest.raises(ValueError, match="finite"):
