@@ -53,8 +53,8 @@ limits:
 
 # How long the host waits for the boards before it declares a fault.
 health:
-  status_timeout_s: 0.35      # no WheelStatus within this -> board stale -> FAULT
-  feedback_timeout_s: 0.2     # no WheelFeedback within this while ACTIVE -> FAULT (20 periods)
+  status_timeout_s: 0.35      # no WheelStatus within this -> board stale -> FAULT (behind supervision)
+  feedback_timeout_s: 0.2     # no WheelFeedback within this while ACTIVE -> FAULT (behind supervision)
   arming_timeout_s: 1.0       # not all boards armed within this -> FAULT
   receiver_timeout_s: 0.25    # host receive thread silent this long (it wakes every 20 ms) -> FAULT
 
@@ -65,6 +65,37 @@ firmware:
   status_period_s: 0.1        # WheelStatus heartbeat period
   stop_deceleration_radps2: 100.0  # the board's own stop ramp
   imu_period_s: null          # ImuYawRate period if a chassis IMU is on the bus
+
+# Windowed supervision of each board's cyclic frames (docs/control.md, "Supervision"): a frame
+# is due (1 + tolerance) periods after the previous one, judged on the bus's time; more than
+# miss_budget further periods without one, or more than max_window_errors sequence errors
+# (repeated or jumping alive counters, frames the codec refuses) among the last window_frames,
+# is a FAULT naming the board, the message and the rule.  A silent board is declared after
+# (1 + tolerance + miss_budget) periods: 35 ms for the feedback, 0.25 s for the status.
+supervision:
+  feedback:                   # WheelFeedback of each board
+    period_s: null            # expected period; null: firmware.feedback_period_s
+    tolerance: 0.5            # a frame is late after (1 + tolerance) periods (CANopen: 1.5)
+    miss_budget: 2            # further periods missed in a row still tolerated
+    max_counter_delta: 2      # alive-counter step allowed beyond what the time gap explains
+    window_frames: 16         # frames over which sequence errors count
+    max_window_errors: 2      # more errors than this within the window -> FAULT
+  status:                     # WheelStatus of each board (10 Hz: one miss fewer, shorter window)
+    period_s: null            # null: firmware.status_period_s
+    tolerance: 0.5
+    miss_budget: 1
+    max_counter_delta: 2
+    window_frames: 8
+    max_window_errors: 2
+  imu:                        # ImuYawRate, only with firmware.imu_period_s: a warning, no FAULT
+    period_s: null            # null: firmware.imu_period_s
+    tolerance: 0.5
+    miss_budget: 2
+    max_counter_delta: 2
+    window_frames: 16
+    max_window_errors: 2
+  transmit_window_s: null     # window of the send-failure budget; null: firmware.command_timeout_s
+  transmit_error_budget: 8    # failed sends beyond this within the window -> FAULT "cannot transmit"
 
 # Odometry filter (docs/odometry.md).  A "density" q grows a variance by q^2 * dt; the per-distance
 # and per-angle terms by q^2 * |v| dt and q^2 * |wz| dt.

@@ -19,6 +19,9 @@ from mecanum_drive.config.sections import (
     JogConfig,
     LinearAxisLimits,
     RobotConfig,
+    StatusSupervisionConfig,
+    StreamSupervisionConfig,
+    SupervisionConfig,
     WheelsConfig,
 )
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
@@ -75,6 +78,66 @@ def _timeouts(
             "control.cmd_timeout_s",
             f"got {control.cmd_timeout_s:g}, expected more than one control period ({period:g} s)",
         )
+
+
+@RULES.on(RobotConfig)
+def _supervision(
+    supervision: SupervisionConfig,
+    firmware: FirmwareConfig,
+    health: HealthConfig,
+    control: ControlConfig,
+) -> Iterator[ConfigIssue]:
+    streams: tuple[tuple[str, StreamSupervisionConfig, float, str, float], ...] = (
+        (
+            "feedback",
+            supervision.feedback,
+            firmware.feedback_period_s,
+            "health.feedback_timeout_s",
+            health.feedback_timeout_s,
+        ),
+        (
+            "status",
+            supervision.status,
+            firmware.status_period_s,
+            "health.status_timeout_s",
+            health.status_timeout_s,
+        ),
+    )
+    for name, stream, firmware_period_s, limit_key, limit_s in streams:
+        period_s = stream.period_s if stream.period_s is not None else firmware_period_s
+        detection_s = (1.0 + stream.tolerance + stream.miss_budget) * period_s
+        if detection_s >= limit_s:
+            yield _conflict(
+                f"supervision.{name}.miss_budget",
+                f"got {stream.miss_budget}: a silent board is declared after (1 + tolerance "
+                f"+ miss_budget) periods = {detection_s:g} s, expected less than {limit_key} "
+                f"({limit_s:g}), the absolute limit behind it",
+            )
+    if supervision.imu.period_s is not None and firmware.imu_period_s is None:
+        yield _conflict(
+            "supervision.imu.period_s",
+            f"got {supervision.imu.period_s:g} with firmware.imu_period_s null; expected null "
+            "unless an IMU is on the bus",
+        )
+    window_s = supervision.transmit_window_s
+    period_s = 1.0 / control.loop_hz
+    if window_s is not None and window_s < 2.0 * period_s:
+        yield _conflict(
+            "supervision.transmit_window_s",
+            f"got {window_s:g}, expected at least two control periods ({2.0 * period_s:g} s)",
+        )
+
+
+def _window_errors(window_frames: int, max_window_errors: int) -> Iterator[ConfigIssue]:
+    if max_window_errors >= window_frames:
+        yield _conflict(
+            "max_window_errors",
+            f"got {max_window_errors}, expected fewer than window_frames ({window_frames})",
+        )
+
+
+RULES.on(StreamSupervisionConfig)(_window_errors)
+RULES.on(StatusSupervisionConfig)(_window_errors)
 
 
 def _jerk_needs_acceleration(

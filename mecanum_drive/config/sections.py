@@ -167,7 +167,8 @@ class HealthConfig:
     #: ARMING gives up (FAULT) if not all boards report armed within this time.
     arming_timeout_s: float = bounded(1.0, gt=0.0, le=30.0)
     #: The host's receive thread not heard from within this time (it wakes at least every
-    #: 20 ms, frames or not): the receive path is dead or hung (FAULT).
+    #: 20 ms, frames or not): the receive path is dead or hung (FAULT).  A hung receiver never
+    #: shows as stale boards, whatever the limits: ages count up to its last wake-up.
     receiver_timeout_s: float = bounded(0.25, ge=0.05, le=10.0)
 
 
@@ -183,6 +184,56 @@ class FirmwareConfig:
     stop_deceleration_radps2: float = bounded(100.0, gt=0.0)
     #: Optional chassis IMU: period of its ImuYawRate frame (None: no IMU on the bus).
     imu_period_s: float | None = bounded(None, ge=0.001, le=1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class StreamSupervisionConfig:
+    """Windowed supervision of one cyclic message of each board (docs/control.md,
+    "Supervision"): the deadline rule and the error window."""
+
+    #: The expected period; None: the ``firmware`` section's period of this message.
+    period_s: float | None = bounded(None, ge=0.001, le=5.0)
+    #: A frame is due within ``(1 + tolerance)`` periods of the previous one (CANopen's
+    #: heartbeat consumer: 1.5); also how far from one period a gap may be for the frame to
+    #: count as on schedule.
+    tolerance: float = bounded(0.5, gt=0.0, lt=1.0)
+    #: Further deadlines missed in a row still tolerated; one more is a FAULT.
+    miss_budget: int = bounded(2, ge=0, le=100)
+    #: Largest alive-counter step taken as in sequence, beyond the frames the time since the
+    #: previous one explains (1: no frame may be lost).
+    max_counter_delta: int = bounded(2, ge=1, le=14)
+    #: Frames over which sequence errors (repeated or jumping counters, refused frames) count.
+    window_frames: int = bounded(16, ge=1, le=1000)
+    #: More errors than this within the window: a FAULT.
+    max_window_errors: int = bounded(2, ge=0, le=999)
+
+
+@dataclass(frozen=True, slots=True)
+class StatusSupervisionConfig(StreamSupervisionConfig):
+    """:class:`StreamSupervisionConfig` of ``WheelStatus``: ten times slower than the feedback,
+    so one miss fewer and a shorter window (0.8 s at 10 Hz) by default."""
+
+    miss_budget: int = bounded(1, ge=0, le=100)
+    window_frames: int = bounded(8, ge=1, le=1000)
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisionConfig:
+    """The windowed supervision of the boards' cyclic frames and the host's transmit path
+    (docs/control.md, "Supervision").  The absolute limits of ``health`` stay behind it."""
+
+    #: WheelFeedback of each board.
+    feedback: StreamSupervisionConfig = field(default_factory=StreamSupervisionConfig)
+    #: WheelStatus of each board.
+    status: StatusSupervisionConfig = field(default_factory=StatusSupervisionConfig)
+    #: ImuYawRate (only with ``firmware.imu_period_s``): a warning, never a FAULT.
+    imu: StreamSupervisionConfig = field(default_factory=StreamSupervisionConfig)
+    #: The window of the transmit check, s; None: ``firmware.command_timeout_s`` (the boards
+    #: stop the wheels themselves after that long without a command).
+    transmit_window_s: float | None = bounded(None, gt=0.0, le=10.0)
+    #: Frames whose send failed within the window, beyond this: FAULT, the host cannot
+    #: transmit.
+    transmit_error_budget: int = bounded(8, ge=0, le=100_000)
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,6 +376,7 @@ class RobotConfig:
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     health: HealthConfig = field(default_factory=HealthConfig)
     firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
+    supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     jog: JogConfig = field(default_factory=JogConfig)
