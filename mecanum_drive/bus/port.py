@@ -13,6 +13,7 @@ from typing import Protocol
 
 from firmware_proto.messages import BoardState, FaultFlags, FeedbackFlags, Message, WheelStatus
 from mecanum_drive.command.drive_state import BoardView
+from mecanum_drive.command.supervision import Arrival, StreamKind, Supervisor
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 
 
@@ -65,6 +66,13 @@ class LinkStats:
     """Counters of the bus link since start.
 
     ``decode_errors`` counts every frame the codec refused, by error class name.
+
+    The controller's error state comes from SocketCAN's error frames (linux/can/error.h):
+    ``error_state`` is ``active``, ``warning`` (an error counter reached 96), ``passive`` (one
+    exceeds 127: a warning in the health, the controller still sends) or ``bus-off`` (it does
+    not: a FAULT), back to ``active`` on a restart or error-active frame.  ``warnings`` is
+    filled by the control loop's health (this state, the interface's ``restart-ms``, the IMU's
+    supervision); ``transmit_failures_in_window`` likewise (the host's transmit check).
     """
 
     frames_sent: int = 0
@@ -80,6 +88,18 @@ class LinkStats:
     reader_stamped_frames: int = 0
     bus_off: bool = False
     last_error: str | None = None
+    #: Bus-off events since start (a bus-off and its restart between two cycles still counts).
+    bus_off_count: int = 0
+    error_state: str = "active"
+    #: Error frames that reported the error-passive state.
+    error_passive_events: int = 0
+    #: The controller's transmit and receive error counters, where an error frame gave them.
+    tx_error_counter: int | None = None
+    rx_error_counter: int | None = None
+    #: What the last error frame said, in words.
+    last_error_frame: str | None = None
+    warnings: tuple[str, ...] = ()
+    transmit_failures_in_window: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +108,8 @@ class RxSnapshot:
 
     :param receiver_heartbeat_s: host monotonic time the receiver last completed a wait; a
         receiver that stops updating it is dead or hung.
+    :param arrivals: the most recent frames of the supervised streams, oldest first, each
+        with its running number (the supervision takes the ones it has not seen).
     """
 
     feedback: Mapping[Wheel, FeedbackSample]
@@ -95,6 +117,7 @@ class RxSnapshot:
     imu: ImuSample | None
     receiver_heartbeat_s: float
     stats: LinkStats
+    arrivals: Sequence[Arrival] = ()
 
 
 class DriveHardware(Protocol):
@@ -119,11 +142,19 @@ _FAULT_BIT = int(FeedbackFlags.FAULT)
 _NO_FAULTS = FaultFlags(0)
 
 
-def board_views(snapshot: RxSnapshot, now_s: float) -> list[BoardView]:
+def board_views(
+    snapshot: RxSnapshot, now_s: float, supervisor: Supervisor | None = None
+) -> list[BoardView]:
     """What the host knows of each board at ``now_s``, in :data:`WHEEL_ORDER`.
 
     A board counts as armed according to its *newest* frame: feedback (fast) or status (slow).
+    Ages count up to the receive thread's last wake-up (or ``now_s``, if that is earlier):
+    while the receive thread is hung, what it has not read is not the boards' fault, and the
+    host's own check says so (``host: receive path dead``).
+
+    :param supervisor: the windowed supervision, for each board's stream verdicts.
     """
+    horizon_s = min(now_s, snapshot.receiver_heartbeat_s)
     views = []
     for wheel in WHEEL_ORDER:
         fb = snapshot.feedback.get(wheel)
@@ -131,17 +162,27 @@ def board_views(snapshot: RxSnapshot, now_s: float) -> list[BoardView]:
         status = st.status if st is not None else None
         if fb is not None and (st is None or fb.stamp_s >= st.stamp_s):
             armed = bool(int(fb.flags) & _ARMED_BIT)
+            armed_from: str | None = StreamKind.FEEDBACK.value
         else:
             armed = status is not None and status.state is BoardState.ARMED
+            armed_from = StreamKind.STATUS.value if status is not None else None
         views.append(
             BoardView(
                 wheel=wheel,
-                status_age_s=None if st is None else now_s - st.stamp_s,
-                feedback_age_s=None if fb is None else now_s - fb.stamp_s,
+                status_age_s=None if st is None else max(0.0, horizon_s - st.stamp_s),
+                feedback_age_s=None if fb is None else max(0.0, horizon_s - fb.stamp_s),
                 state=None if status is None else status.state,
                 faults=_NO_FAULTS if status is None else status.faults,
                 armed=armed,
                 feedback_fault=fb is not None and bool(int(fb.flags) & _FAULT_BIT),
+                firmware_major=None if status is None else status.firmware_major,
+                armed_from=armed_from,
+                status_problem=(
+                    None if supervisor is None else supervisor.problem(StreamKind.STATUS, wheel)
+                ),
+                feedback_problem=(
+                    None if supervisor is None else supervisor.problem(StreamKind.FEEDBACK, wheel)
+                ),
             )
         )
     return views

@@ -9,6 +9,13 @@ counters are counted, the frame kept), keeps the newest feedback, status and IMU
 counts error frames, ignored and refused frames.  It has no clock and no thread: the caller
 says when each frame was read (and, where it knows, when it was on the bus).
 
+It also hands every frame of a supervised stream (feedback and status of a configured board,
+the IMU), refused and repeated ones included, to the windowed supervision
+(:mod:`mecanum_drive.command.supervision`, run by the control cycle) as an
+:class:`~mecanum_drive.command.supervision.Arrival`: the last :data:`ARRIVAL_WINDOW` of them,
+numbered, go out with every snapshot.  SocketCAN's error frames set the controller's error
+state (error-warning, error-passive, bus-off, restarted) and count bus-off events.
+
 Threading: one thread calls :meth:`FrameReceiver.receive`; another may call
 :meth:`FrameReceiver.snapshot`, which copies the dicts (each copy is atomic under the GIL) and
 never sees a half-built sample (samples are immutable).
@@ -17,7 +24,7 @@ never sees a half-built sample (samples are immutable).
 from __future__ import annotations
 
 import enum
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass
 
 import can
@@ -27,15 +34,71 @@ from firmware_proto.counter import AliveCounterChecker, CounterStatus
 from firmware_proto.errors import ProtocolError
 from firmware_proto.messages import ImuYawRate, WheelFeedback, WheelStatus
 from mecanum_drive.bus.port import FeedbackSample, ImuSample, LinkStats, RxSnapshot, StatusSample
+from mecanum_drive.command.supervision import Arrival, StreamKind
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.throttle import ThrottledLogger
 
 #: The messages the receiver uses, the kernel id filters' list (``Codec.receive_filters``).
 RECEIVED_MESSAGES = (WheelFeedback, WheelStatus, ImuYawRate)
+#: Supervised frames handed over with each snapshot (about 2 s of four boards at 100 Hz).
+ARRIVAL_WINDOW = 1024
 #: SocketCAN error-frame class bits in the arbitration id (linux/can/error.h).
+CAN_ERR_TX_TIMEOUT = 0x1
+CAN_ERR_LOSTARB = 0x2
+CAN_ERR_CRTL = 0x4
+CAN_ERR_PROT = 0x8
+CAN_ERR_TRX = 0x10
+CAN_ERR_ACK = 0x20
 CAN_ERR_BUSOFF = 0x40
+CAN_ERR_BUSERROR = 0x80
 CAN_ERR_RESTARTED = 0x100
+CAN_ERR_CNT = 0x200
+#: ``data[1]`` of a CAN_ERR_CRTL error frame: the controller's error status.
+CAN_ERR_CRTL_RX_OVERFLOW = 0x01
+CAN_ERR_CRTL_TX_OVERFLOW = 0x02
+CAN_ERR_CRTL_RX_WARNING = 0x04
+CAN_ERR_CRTL_TX_WARNING = 0x08
+CAN_ERR_CRTL_RX_PASSIVE = 0x10
+CAN_ERR_CRTL_TX_PASSIVE = 0x20
+CAN_ERR_CRTL_ACTIVE = 0x40
+
+_ERROR_CLASSES = (
+    (CAN_ERR_TX_TIMEOUT, "tx timeout"),
+    (CAN_ERR_LOSTARB, "lost arbitration"),
+    (CAN_ERR_CRTL, "controller"),
+    (CAN_ERR_PROT, "protocol violation"),
+    (CAN_ERR_TRX, "transceiver"),
+    (CAN_ERR_ACK, "no ack"),
+    (CAN_ERR_BUSOFF, "bus-off"),
+    (CAN_ERR_BUSERROR, "bus error"),
+    (CAN_ERR_RESTARTED, "restarted"),
+    (CAN_ERR_CNT, "error counters"),
+)
+_CRTL_STATES = (
+    (CAN_ERR_CRTL_RX_OVERFLOW, "rx overflow"),
+    (CAN_ERR_CRTL_TX_OVERFLOW, "tx overflow"),
+    (CAN_ERR_CRTL_RX_WARNING, "rx warning"),
+    (CAN_ERR_CRTL_TX_WARNING, "tx warning"),
+    (CAN_ERR_CRTL_RX_PASSIVE, "rx passive"),
+    (CAN_ERR_CRTL_TX_PASSIVE, "tx passive"),
+    (CAN_ERR_CRTL_ACTIVE, "back to error-active"),
+)
+_STREAMS: dict[type, StreamKind] = {
+    WheelFeedback: StreamKind.FEEDBACK,
+    WheelStatus: StreamKind.STATUS,
+    ImuYawRate: StreamKind.IMU,
+}
+
+
+def describe_error_frame(arbitration_id: int, data: bytes) -> str:
+    """A SocketCAN error frame in words: its classes, and the controller's status bits."""
+    classes = [name for bit, name in _ERROR_CLASSES if arbitration_id & bit]
+    if arbitration_id & CAN_ERR_CRTL and len(data) > 1:
+        states = [name for bit, name in _CRTL_STATES if data[1] & bit]
+        if states:
+            classes[classes.index("controller")] = f"controller ({', '.join(states)})"
+    return ", ".join(classes) or f"class 0x{arbitration_id:x}"
 
 
 class FrameKind(enum.Enum):
@@ -72,6 +135,12 @@ class _RxCounters:
     reader_stamped: int = 0
     bus_off: bool = False
     last_error: str | None = None
+    bus_off_count: int = 0
+    error_state: str = "active"
+    error_passive_events: int = 0
+    tx_error_counter: int | None = None
+    rx_error_counter: int | None = None
+    last_error_frame: str | None = None
 
 
 class FrameReceiver:
@@ -101,6 +170,8 @@ class FrameReceiver:
         )
         self._rx = _RxCounters()
         self._decode_errors: dict[str, int] = {}
+        self._arrivals: deque[Arrival] = deque(maxlen=ARRIVAL_WINDOW)
+        self._next_seq = 0
 
     def receive(
         self, msg: can.Message, now_s: float, bus_stamp_s: float | None = None
@@ -114,23 +185,18 @@ class FrameReceiver:
         """
         rx = self._rx
         if msg.is_error_frame:
-            if msg.arbitration_id & CAN_ERR_BUSOFF:
-                rx.bus_off = True
-            if msg.arbitration_id & CAN_ERR_RESTARTED:
-                rx.bus_off = False
-            rx.error_frames += 1
-            rx.last_error = f"error frame 0x{msg.arbitration_id:x}"
-            if self._log is not None:
-                self._log.warning("CAN error frame id=0x%x", msg.arbitration_id)
+            self._error_frame(msg)
             return FrameKind.ERROR_FRAME
         rx.frames_received += 1
         if msg.is_extended_id or msg.is_remote_frame:
             rx.frames_ignored += 1
             return FrameKind.IGNORED
+        stamp_s = now_s if bus_stamp_s is None else bus_stamp_s
         try:
             decoded = self._codec.decode(msg.arbitration_id, bytes(msg.data))
         except ProtocolError as exc:
             self.count_decode_error(type(exc).__name__)
+            self._refused(msg.arbitration_id, stamp_s, type(exc).__name__)
             if self._log is not None:
                 self._log.warning("dropped frame 0x%03x: %s", msg.arbitration_id, exc)
             return FrameKind.REFUSED
@@ -140,6 +206,7 @@ class FrameReceiver:
                 rx.frames_ignored += 1
                 return FrameKind.UNKNOWN_NODE
             kind = FrameKind.STATUS if isinstance(decoded, WheelStatus) else FrameKind.FEEDBACK
+            self._arrive(_STREAMS[type(decoded)], wheel, stamp_s, decoded.counter)
             if not self._counter_ok(type(decoded), wheel, decoded.counter):
                 return kind  # a repeated counter: a stuck sender, dropped (counted)
             if isinstance(decoded, WheelStatus):
@@ -157,11 +224,68 @@ class FrameReceiver:
             )
             return kind
         if isinstance(decoded, ImuYawRate):
+            self._arrive(StreamKind.IMU, None, stamp_s, decoded.counter)
             if self._counter_ok(ImuYawRate, None, decoded.counter):
                 self._imu = ImuSample(decoded.yaw_rate_radps, decoded.valid, now_s)
             return FrameKind.IMU
         rx.frames_ignored += 1  # host-to-board traffic (another host, or our own echo)
         return FrameKind.IGNORED
+
+    def _arrive(
+        self,
+        kind: StreamKind,
+        wheel: Wheel | None,
+        stamp_s: float,
+        counter: int | None,
+        error: str | None = None,
+    ) -> None:
+        """Hand one frame of a supervised stream over (a deque append: atomic under the GIL)."""
+        self._arrivals.append(Arrival(self._next_seq, kind, wheel, stamp_s, counter, error))
+        self._next_seq += 1
+
+    def _refused(self, arbitration_id: int, stamp_s: float, error: str) -> None:
+        """A refused frame of a supervised stream still tells the supervision it came."""
+        try:
+            info, node = self._codec.identify(arbitration_id)
+        except ProtocolError:
+            return
+        kind = _STREAMS.get(info.message_type)
+        if kind is None:
+            return
+        wheel = None if node is None else self._wheel_of_node.get(node)
+        if kind is not StreamKind.IMU and wheel is None:
+            return
+        self._arrive(kind, wheel, stamp_s, None, error)
+
+    def _error_frame(self, msg: can.Message) -> None:
+        """A SocketCAN error frame: the controller's error state, the bus-off count."""
+        rx = self._rx
+        arbitration_id = msg.arbitration_id
+        data = bytes(msg.data)
+        rx.error_frames += 1
+        rx.last_error = f"error frame 0x{arbitration_id:x}"
+        rx.last_error_frame = describe_error_frame(arbitration_id, data)
+        if arbitration_id & CAN_ERR_CNT and len(data) >= 8:
+            rx.tx_error_counter, rx.rx_error_counter = data[6], data[7]
+        if arbitration_id & CAN_ERR_RESTARTED:
+            rx.bus_off = False
+            rx.error_state = "active"
+        if arbitration_id & CAN_ERR_CRTL and len(data) > 1 and not rx.bus_off:
+            status = data[1]
+            if status & CAN_ERR_CRTL_ACTIVE:
+                rx.error_state = "active"
+            if status & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING):
+                rx.error_state = "warning"
+            if status & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
+                rx.error_state = "passive"
+                rx.error_passive_events += 1
+        if arbitration_id & CAN_ERR_BUSOFF:
+            if not rx.bus_off:
+                rx.bus_off_count += 1
+            rx.bus_off = True
+            rx.error_state = "bus-off"
+        if self._log is not None:
+            self._log.warning("CAN error frame id=0x%x: %s", arbitration_id, rx.last_error_frame)
 
     def count_decode_error(self, kind: str) -> None:
         """Count a frame that could not be used, under ``kind`` (``LinkStats.decode_errors``);
@@ -208,5 +332,12 @@ class FrameReceiver:
                 reader_stamped_frames=rx.reader_stamped,
                 bus_off=rx.bus_off,
                 last_error=tx.last_error or rx.last_error,
+                bus_off_count=rx.bus_off_count,
+                error_state=rx.error_state,
+                error_passive_events=rx.error_passive_events,
+                tx_error_counter=rx.tx_error_counter,
+                rx_error_counter=rx.rx_error_counter,
+                last_error_frame=rx.last_error_frame,
             ),
+            arrivals=tuple(self._arrivals),
         )

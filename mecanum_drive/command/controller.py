@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from firmware_proto.codec import default_codec
 from firmware_proto.counter import AliveCounter
 from firmware_proto.messages import (
     BoardAction,
@@ -28,6 +29,7 @@ from mecanum_drive.command.drive_state import (
     StateOutput,
 )
 from mecanum_drive.command.limiter import TwistLimiter
+from mecanum_drive.command.reasons import Reason
 from mecanum_drive.command.setpoint import CommandWatchdog, SetpointValidator
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.kinematics import desaturate_values, kinematics_from_config
@@ -60,13 +62,16 @@ class CycleResult:
 class DriveController:
     """The control core of one drive (see the module docstring).  Not thread-safe by itself."""
 
-    def __init__(self, cfg: RobotConfig) -> None:
+    def __init__(self, cfg: RobotConfig, *, protocol_major: int | None = None) -> None:
+        """:param protocol_major: the protocol major every board must report (default: the
+        packaged DBC's ProtocolVersion)."""
         self._cfg = cfg
         self._kin = kinematics_from_config(cfg)
         self._validator = SetpointValidator.from_config(cfg.limits, cfg.control)
         self._watchdog = CommandWatchdog(cfg.control.cmd_timeout_s)
         self._limiter = TwistLimiter.from_config(cfg.limits)
-        self._fsm = DriveStateMachine(cfg.health)
+        major = default_codec().protocol_version if protocol_major is None else protocol_major
+        self._fsm = DriveStateMachine(cfg.health, protocol_major=major)
         self._node_ids = tuple(cfg.wheels[w].node_id for w in WHEEL_ORDER)
         self._directions = tuple(float(cfg.wheels[w].direction) for w in WHEEL_ORDER)
         self._counters = tuple(AliveCounter() for _ in WHEEL_ORDER)
@@ -95,6 +100,15 @@ class DriveController:
         """Why the drive is in its state."""
         return self._fsm.reason
 
+    @property
+    def cause(self) -> Reason | None:
+        """The FAULT's reason as a value (None unless in FAULT)."""
+        return self._fsm.cause
+
+    def board_problem(self, board: BoardView) -> Reason | None:
+        """What the state machine holds against one board now (None: nothing)."""
+        return self._fsm.board_problem(board, need_armed=self._fsm.state is DriveState.ACTIVE)
+
     def setpoint_age_s(self, now_s: float) -> float | None:
         """Seconds since the last accepted setpoint (None: none yet)."""
         return self._watchdog.age_s(now_s)
@@ -119,17 +133,22 @@ class DriveController:
         """Queue an operator request (arm, disarm, clear faults, e-stop) for the next cycle."""
         self._fsm.request(req)
 
-    def fault(self, reason: str, now_s: float) -> None:
+    def fault(self, reason: Reason, now_s: float) -> None:
         """Force FAULT (host-side internal error): zero at once."""
         self._fsm.fault(reason, now_s)
         self._limiter.reset()
         self._watchdog.clear()
 
     def step(
-        self, now_s: float, dt_s: float, boards: Sequence[BoardView], receiver_alive: bool
+        self,
+        now_s: float,
+        dt_s: float,
+        boards: Sequence[BoardView],
+        receiver_alive: bool,
+        host_problems: Sequence[Reason] = (),
     ) -> CycleResult:
-        """Run one cycle."""
-        out = self._fsm.step(now_s, boards, receiver_alive)
+        """Run one cycle (``host_problems``: the host's problems, cause first)."""
+        out = self._fsm.step(now_s, boards, receiver_alive, host_problems)
         target, timed_out = self._watchdog.target(now_s)
         if timed_out and not self._was_timed_out:
             self.timeouts += 1

@@ -8,12 +8,22 @@ disarm, clear faults, e-stop) are applied at the start of the next step, in orde
   boards, none faulted; then ARM is broadcast and the state is ``ARMING``.
 * ``ARMING``: zero commands keep the boards' own watchdog fed; ``ACTIVE`` once every board reports
   armed, ``FAULT`` if one has not within ``health.arming_timeout_s``.
-* ``ACTIVE``: the limited twist reaches the wheels (mode VELOCITY).  Any board stale (no status
-  within ``health.status_timeout_s``), without feedback for ``health.feedback_timeout_s``, with a
-  fault bit, or no longer armed, or the receive path dead: ``FAULT``.
-* ``FAULT``: zero commands and DISARM; the reason names the board and the cause.  Leaves only by
-  an explicit ``clear_faults`` (to ``DISABLED``), then ``arm`` again.
+* ``ACTIVE``: the limited twist reaches the wheels (mode VELOCITY).  A problem of the host
+  (:mod:`~mecanum_drive.command.host_monitor`: stalled, receive path dead, cannot transmit,
+  bus-off), every board silent, or a board with a problem: ``FAULT``.
+* ``FAULT``: zero commands and DISARM; the reason (:class:`~mecanum_drive.command.reasons.
+  Reason`) names where, the rule and the message.  Leaves only by an explicit ``clear_faults``
+  (to ``DISABLED``), then ``arm`` again.
 * ``ESTOP``: from any state, at once: EStop frames are sent; latched until ``clear_faults``.
+
+A board's problems are checked cause first: no status ever; a firmware protocol major other
+than the DBC's ProtocolVersion; its WheelStatus stream INVALID (windowed supervision) or older
+than ``health.status_timeout_s``; latched fault bits; its state FAULT (status, or the FAULT flag
+of its feedback); its WheelFeedback stream INVALID; and, while the drive needs the board armed,
+feedback never received or older than ``health.feedback_timeout_s``, and the board not armed
+(naming the frame that says so).  A stream still in INIT only holds an arm request back.
+Ages count up to the receive thread's last wake-up, so a hung receive thread shows as such
+(:mod:`~mecanum_drive.command.host_monitor`), never as stale boards.
 """
 
 from __future__ import annotations
@@ -23,8 +33,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_proto.messages import BoardAction, BoardState, FaultFlags
+from mecanum_drive.command import reasons
+from mecanum_drive.command.reasons import Reason
 from mecanum_drive.config import HealthConfig
 from mecanum_drive.core.wheels import Wheel
+
+_STATUS = "WheelStatus"
+_FEEDBACK = "WheelFeedback"
 
 #: While ARMING, re-send ARM this often (a lost frame must not cost the whole arming timeout).
 ARM_RESEND_S = 0.2
@@ -62,6 +77,12 @@ class BoardView:
     :param faults: latched fault bits in the last status.
     :param armed: whether the board is armed according to its newest frame (status or feedback).
     :param feedback_fault: the FAULT bit of the newest feedback frame.
+    :param firmware_major: the protocol major of the last status (None: never received).
+    :param armed_from: the message whose frame ``armed`` comes from (``WheelFeedback`` or
+        ``WheelStatus``; None: unknown).
+    :param status_problem: the windowed supervision's verdict on the board's WheelStatus
+        stream, when it is not VALID (rule ``starting`` in INIT).
+    :param feedback_problem: the same for its WheelFeedback stream.
     """
 
     wheel: Wheel
@@ -71,6 +92,10 @@ class BoardView:
     faults: FaultFlags
     armed: bool
     feedback_fault: bool = False
+    firmware_major: int | None = None
+    armed_from: str | None = None
+    status_problem: Reason | None = None
+    feedback_problem: Reason | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,10 +119,14 @@ class StateOutput:
 class DriveStateMachine:
     """See the module docstring."""
 
-    def __init__(self, health: HealthConfig) -> None:
+    def __init__(self, health: HealthConfig, *, protocol_major: int | None = None) -> None:
+        """:param protocol_major: the protocol major a board must report (the DBC's
+        ProtocolVersion); None: not checked."""
         self._health = health
+        self._protocol_major = protocol_major
         self._state = DriveState.DISABLED
         self._reason = "not armed"
+        self._cause: Reason | None = None
         self._entered_at_s = 0.0
         self._last_resend_s = 0.0
         self._pending: list[Request] = []
@@ -112,56 +141,132 @@ class DriveStateMachine:
 
     @property
     def reason(self) -> str:
-        """Why the drive is in its state (for FAULT: which board and why)."""
+        """Why the drive is in its state (for FAULT: :attr:`Reason.text` of the cause)."""
         return self._reason
+
+    @property
+    def cause(self) -> Reason | None:
+        """The FAULT's reason as a value (None in any other state)."""
+        return self._cause if self._state is DriveState.FAULT else None
 
     def request(self, req: Request) -> None:
         """Queue a request; it takes effect at the next :meth:`step`."""
         self._pending.append(req)
 
-    def fault(self, reason: str, now_s: float) -> None:
+    def fault(self, reason: Reason | str, now_s: float) -> None:
         """Enter FAULT at once (an internal error of the host); ESTOP stays ESTOP."""
         if self._state is not DriveState.ESTOP:
             self._arm_deadline_s = None
-            self._enter(DriveState.FAULT, reason, now_s)
+            if isinstance(reason, Reason):
+                self._enter(DriveState.FAULT, reason.text, now_s, reason)
+            else:
+                self._enter(DriveState.FAULT, reason, now_s)
 
     # ------------------------------------------------------------------------------------------
 
-    def _enter(self, state: DriveState, reason: str, now_s: float) -> None:
+    def _enter(
+        self, state: DriveState, reason: str, now_s: float, cause: Reason | None = None
+    ) -> None:
         self._state = state
         self._reason = reason
+        self._cause = cause
         self._entered_at_s = now_s
         self._last_resend_s = now_s
 
-    def _board_problem(self, board: BoardView, *, need_armed: bool) -> str | None:
-        """Why this board stops the drive, or None."""
+    def board_problem(
+        self, board: BoardView, *, need_armed: bool, to_arm: bool = False
+    ) -> Reason | None:
+        """Why this board stops the drive (or, ``to_arm``, holds an arm request back), or
+        None; cause first (see the module docstring)."""
         name = board.wheel.value
+        health = self._health
         if board.status_age_s is None:
-            return f"{name}: no status received"
-        if board.status_age_s > self._health.status_timeout_s:
-            return (
-                f"{name}: status stale ({board.status_age_s:.3f} s > "
-                f"{self._health.status_timeout_s:g} s)"
+            return Reason(name, reasons.NEVER_RECEIVED, _STATUS)
+        major = self._protocol_major
+        if major is not None and board.firmware_major not in (None, major):
+            return Reason(
+                name,
+                reasons.FIRMWARE_MISMATCH,
+                _STATUS,
+                f"protocol major {board.firmware_major}, expected {major} (the DBC's "
+                "ProtocolVersion)",
+            )
+        if _invalid(board.status_problem):
+            return board.status_problem
+        if board.status_age_s > health.status_timeout_s:
+            return Reason(
+                name,
+                reasons.STALE,
+                _STATUS,
+                f"{board.status_age_s:.3f} s > health.status_timeout_s "
+                f"{health.status_timeout_s:g} s",
             )
         if board.faults:
-            return f"{name}: fault {_fault_names(board.faults)}"
-        if board.feedback_fault or board.state == BoardState.FAULT:
-            return f"{name}: board in FAULT"
+            return Reason(name, f"{reasons.FAULT} {_fault_names(board.faults)}", _STATUS, "latched")
+        if board.state == BoardState.FAULT:
+            return Reason(name, reasons.IN_FAULT, _STATUS, "state FAULT")
+        if board.feedback_fault:
+            return Reason(name, reasons.IN_FAULT, _FEEDBACK, "FAULT flag set")
+        if _invalid(board.feedback_problem):
+            return board.feedback_problem
         if need_armed:
             if board.feedback_age_s is None:
-                return f"{name}: no feedback received"
-            if board.feedback_age_s > self._health.feedback_timeout_s:
-                return (
-                    f"{name}: feedback stale ({board.feedback_age_s:.3f} s > "
-                    f"{self._health.feedback_timeout_s:g} s)"
+                return Reason(name, reasons.NEVER_RECEIVED, _FEEDBACK)
+            if board.feedback_age_s > health.feedback_timeout_s:
+                return Reason(
+                    name,
+                    reasons.STALE,
+                    _FEEDBACK,
+                    f"{board.feedback_age_s:.3f} s > health.feedback_timeout_s "
+                    f"{health.feedback_timeout_s:g} s",
                 )
             if not board.armed:
-                return f"{name}: no longer armed (board state {_state_name(board.state)})"
+                # Named by the frame that says so: the newer of status and feedback.
+                if board.armed_from == _FEEDBACK:
+                    return Reason(name, reasons.NOT_ARMED, _FEEDBACK, "ARMED flag clear")
+                return Reason(name, reasons.NOT_ARMED, _STATUS, f"state {_state_name(board.state)}")
+        if to_arm:
+            for problem in (board.status_problem, board.feedback_problem):
+                if problem is not None:
+                    return problem
         return None
 
-    def _arm_check(self, boards: Sequence[BoardView]) -> str | None:
+    def _silent(self, boards: Sequence[BoardView]) -> Reason | None:
+        """Every board heard from before and none within ``health.feedback_timeout_s``: the
+        bus (or this host's side of it) is silent, not one board."""
+        limit = self._health.feedback_timeout_s
+        ages = [b.feedback_age_s for b in boards]
+        if not ages or any(age is None or age <= limit for age in ages):
+            return None
+        youngest = min(age for age in ages if age is not None)
+        return Reason(
+            reasons.BUS,
+            reasons.SILENT,
+            _FEEDBACK,
+            f"no frame from any board for {youngest:.3f} s > health.feedback_timeout_s "
+            f"{limit:g} s, the receive path alive",
+        )
+
+    def _first_problem(
+        self,
+        boards: Sequence[BoardView],
+        receiver_alive: bool,
+        host_problems: Sequence[Reason],
+        *,
+        need_armed: bool,
+        to_arm: bool = False,
+    ) -> Reason | None:
+        if host_problems:
+            return host_problems[0]
+        if not receiver_alive:
+            return Reason(
+                reasons.HOST, reasons.RECEIVE_PATH_DEAD, "receive thread", "no frames processed"
+            )
+        silent = self._silent(boards)
+        if silent is not None:
+            return silent
         for board in boards:
-            problem = self._board_problem(board, need_armed=False)
+            problem = self.board_problem(board, need_armed=need_armed, to_arm=to_arm)
             if problem is not None:
                 return problem
         return None
@@ -191,15 +296,31 @@ class DriveStateMachine:
                 self._reason = f"arm refused in {state.value}: clear faults first ({self._reason})"
         return actions
 
-    def step(self, now_s: float, boards: Sequence[BoardView], receiver_alive: bool) -> StateOutput:
-        """Apply pending requests, check the boards, and say what this cycle must do."""
+    def step(
+        self,
+        now_s: float,
+        boards: Sequence[BoardView],
+        receiver_alive: bool = True,
+        host_problems: Sequence[Reason] = (),
+    ) -> StateOutput:
+        """Apply pending requests, check the host and the boards, and say what this cycle must
+        do.
+
+        :param receiver_alive: False: the receive path is dead (when ``host_problems`` does
+            not say so itself).
+        :param host_problems: the host's problems now, cause first
+            (:meth:`~mecanum_drive.command.host_monitor.HostMonitor.check`); they come before
+            any board's.
+        """
         before = self._state
         actions: list[BoardAction] = []
         while self._pending:
             actions.extend(self._apply(self._pending.pop(0), now_s, boards))
 
         if self._state is DriveState.DISABLED and self._arm_deadline_s is not None:
-            problem = self._arm_check(boards)
+            problem = self._first_problem(
+                boards, receiver_alive, host_problems, need_armed=False, to_arm=True
+            )
             if problem is None:
                 self._arm_deadline_s = None
                 actions.append(BoardAction.ARM)
@@ -212,14 +333,11 @@ class DriveStateMachine:
 
         state = self._state
         if state in (DriveState.ARMING, DriveState.ACTIVE):
-            problem = None if receiver_alive else "receive path dead (no frames processed)"
-            if problem is None:
-                for board in boards:
-                    problem = self._board_problem(board, need_armed=state is DriveState.ACTIVE)
-                    if problem is not None:
-                        break
+            problem = self._first_problem(
+                boards, receiver_alive, host_problems, need_armed=state is DriveState.ACTIVE
+            )
             if problem is not None:
-                self._enter(DriveState.FAULT, problem, now_s)
+                self._enter(DriveState.FAULT, problem.text, now_s, problem)
                 actions.append(BoardAction.DISARM)
             elif state is DriveState.ARMING:
                 if all(b.armed for b in boards):
@@ -230,7 +348,14 @@ class DriveStateMachine:
                         for b in boards
                         if not b.armed
                     )
-                    self._enter(DriveState.FAULT, f"arming timed out: not armed: {laggards}", now_s)
+                    timed_out = Reason(
+                        reasons.DRIVE,
+                        reasons.ARMING_TIMED_OUT,
+                        _STATUS,
+                        f"not armed within health.arming_timeout_s "
+                        f"{self._health.arming_timeout_s:g} s: {laggards}",
+                    )
+                    self._enter(DriveState.FAULT, timed_out.text, now_s, timed_out)
                     actions.append(BoardAction.DISARM)
                 elif now_s - self._last_resend_s >= ARM_RESEND_S:
                     self._last_resend_s = now_s
@@ -253,6 +378,11 @@ class DriveStateMachine:
             send_estop=send_estop,
             entered=self._state is not before,
         )
+
+
+def _invalid(problem: Reason | None) -> bool:
+    """A stream verdict that faults the drive (INIT's ``starting`` only holds an arm back)."""
+    return problem is not None and problem.rule != reasons.STARTING
 
 
 def _fault_names(faults: FaultFlags) -> str:

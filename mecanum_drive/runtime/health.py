@@ -11,6 +11,8 @@ import numpy as np
 from firmware_proto.messages import FaultFlags
 from mecanum_drive.bus.port import LinkStats
 from mecanum_drive.command.drive_state import BoardView, DriveState
+from mecanum_drive.command.reasons import Reason
+from mecanum_drive.command.supervision import StreamRule, StreamVerdict
 from mecanum_drive.core.se2 import Twist
 from mecanum_drive.core.wheels import WheelSpeeds
 from mecanum_drive.plain_data import to_plain
@@ -53,8 +55,49 @@ class TimingWindow:
 
 
 @dataclass(frozen=True, slots=True)
+class StreamHealth:
+    """One supervised stream (a board's WheelFeedback or WheelStatus, the IMU's ImuYawRate).
+
+    :param state: ``NODATA``, ``INIT``, ``VALID`` or ``INVALID`` (docs/control.md,
+        "Supervision").
+    :param missed: deadlines missed in a row now.
+    :param window_errors: sequence errors among the last ``window_frames`` frames.
+    :param frames: frames of the stream seen since start.
+    :param period_s: the expected period.
+    :param detection_s: how long after its last frame a silent stream is declared.
+    :param problem: why it is not VALID (None: it is, or no data yet).
+    """
+
+    state: str
+    missed: int
+    window_errors: int
+    frames: int
+    period_s: float
+    detection_s: float
+    problem: str | None
+
+    @classmethod
+    def from_verdict(cls, verdict: StreamVerdict, rule: StreamRule) -> StreamHealth:
+        """From the supervision's verdict and the stream's rule."""
+        return cls(
+            state=verdict.state.value,
+            missed=verdict.missed,
+            window_errors=verdict.window_errors,
+            frames=verdict.frames,
+            period_s=rule.period_s,
+            detection_s=rule.detection_s,
+            problem=None if verdict.problem is None else verdict.problem.text,
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class BoardHealth:
-    """One board as the host sees it."""
+    """One board as the host sees it.
+
+    :param firmware_major: the protocol major its status reports (None: no status yet).
+    :param feedback: the supervision of its WheelFeedback; :param status: of its WheelStatus.
+    :param problem: what holds this board against the drive now (a reason's text), or None.
+    """
 
     wheel: str
     node_id: int
@@ -65,6 +108,10 @@ class BoardHealth:
     armed: bool
     rejected_frames: int | None
     measured_speed_radps: float | None
+    firmware_major: int | None = None
+    feedback: StreamHealth | None = None
+    status: StreamHealth | None = None
+    problem: str | None = None
 
     @classmethod
     def from_view(
@@ -73,6 +120,10 @@ class BoardHealth:
         node_id: int,
         rejected_frames: int | None,
         measured_speed_radps: float | None,
+        *,
+        feedback: StreamHealth | None = None,
+        status: StreamHealth | None = None,
+        problem: Reason | None = None,
     ) -> BoardHealth:
         """From the state machine's view of the board."""
         return cls(
@@ -85,12 +136,22 @@ class BoardHealth:
             armed=view.armed,
             rejected_frames=rejected_frames,
             measured_speed_radps=measured_speed_radps,
+            firmware_major=view.firmware_major,
+            feedback=feedback,
+            status=status,
+            problem=None if problem is None else problem.text,
         )
 
 
 @dataclass(frozen=True, slots=True)
 class LoopStats:
-    """Loop timing: cycles run, cycles missed (more than one period late), lateness and CPU."""
+    """Loop timing: cycles run, cycles missed (more than one period late), lateness and CPU.
+
+    Lateness is how late a cycle woke up against its deadline *before* the schedule
+    re-aligns: a 1 s stall shows as about 1 s.  ``stalls`` counts gaps between two cycles
+    longer than ``firmware.command_timeout_s`` (a FAULT while ARMING or ACTIVE);
+    ``max_gap_s`` is the longest gap.
+    """
 
     loop_hz: float
     cycles: int
@@ -102,6 +163,8 @@ class LoopStats:
     lateness_max_s: float
     cpu_p50_s: float
     cpu_p99_s: float
+    stalls: int = 0
+    max_gap_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

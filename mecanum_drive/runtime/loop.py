@@ -3,7 +3,11 @@ clock, the thread and the hardware port.
 
 * Absolute-deadline scheduling at ``control.loop_hz`` (``next += period``); the measured ``dt``
   is passed on; a cycle that starts more than one period late counts as missed, and the schedule
-  re-aligns instead of bursting to catch up.
+  re-aligns instead of bursting to catch up.  Lateness is recorded before the re-alignment.
+* Each cycle drives the supervision (:mod:`mecanum_drive.command.supervision`: the frames the
+  receive path handed over since the last cycle) and the host's checks
+  (:mod:`mecanum_drive.command.host_monitor`: the cycle's own gap, the receive thread's
+  heartbeat, the send failures, the bus-off state) before the controller decides.
 * One thread owns the controller.  Other threads (the daemon's socket, the jog tool) hand over
   setpoints and requests through :meth:`DriveLoop.set_twist` and :meth:`DriveLoop.request`.
 * Nothing inside the loop raises: an exception in a cycle is counted, logged (throttled), zero
@@ -14,24 +18,30 @@ clock, the thread and the hardware port.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import TracebackType
 
-from firmware_proto.messages import WheelStatus
-from mecanum_drive.bus.port import DriveHardware, RxSnapshot, board_views
+from firmware_proto.messages import Message, WheelStatus
+from mecanum_drive.bus.port import DriveHardware, LinkStats, RxSnapshot, board_views
+from mecanum_drive.command import reasons
 from mecanum_drive.command.controller import CycleResult, DriveController
 from mecanum_drive.command.drive_state import DriveState, Request
+from mecanum_drive.command.host_monitor import HostMonitor, HostSample
+from mecanum_drive.command.reasons import Reason
+from mecanum_drive.command.supervision import StreamKind, StreamState, Supervisor
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.se2 import Twist
-from mecanum_drive.core.wheels import WHEEL_ORDER, WheelSpeeds
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel, WheelSpeeds
 from mecanum_drive.runtime.health import (
     BoardHealth,
     HealthSnapshot,
     LoopStats,
     SetpointStats,
+    StreamHealth,
     TimingWindow,
 )
 from mecanum_drive.runtime.realtime import RealtimeReport, apply_realtime
@@ -67,9 +77,11 @@ class DriveLoop:
         self._observers = observers
         self._realtime = realtime
         self._ctl = DriveController(cfg)
+        self._supervisor = Supervisor.from_config(cfg)
+        self._host = HostMonitor.from_config(cfg)
+        self._warnings: tuple[str, ...] = ()
         self._lock = threading.Lock()
         self._period_s = 1.0 / cfg.control.loop_hz
-        self._receiver_timeout_s = cfg.health.receiver_timeout_s
         self._lateness = TimingWindow()
         self._cpu = TimingWindow()
         self._cycles = 0
@@ -115,12 +127,26 @@ class DriveLoop:
         """The drive state."""
         return self._ctl.state
 
+    @property
+    def cause(self) -> Reason | None:
+        """The FAULT's reason as a value (None unless in FAULT); its text is the health's
+        ``reason``."""
+        return self._ctl.cause
+
+    def add_warning(self, text: str) -> None:
+        """Show ``text`` in the health's ``link.warnings`` from now on (any thread; e.g. the
+        interface's ``restart-ms`` is 0)."""
+        with self._lock:
+            if text not in self._warnings:
+                self._warnings = (*self._warnings, text)
+
     def health(self) -> HealthSnapshot:
         """The current health snapshot (any thread)."""
         now = self._clock()
         snap = self._hw.snapshot()
-        views = board_views(snap, now)
         with self._lock:
+            # The supervision's verdicts of the last cycle (the loop thread owns the judging).
+            views = board_views(snap, now, self._supervisor)
             last = self._last
             ctl = self._ctl
             setpoints = SetpointStats(
@@ -131,10 +157,19 @@ class DriveLoop:
                 age_s=ctl.setpoint_age_s(now),
             )
             state, reason = ctl.state, ctl.reason
+            problems = [ctl.board_problem(view) for view in views]
+            streams = {
+                (kind, wheel): self._stream_health(kind, wheel)
+                for kind in (StreamKind.FEEDBACK, StreamKind.STATUS)
+                for wheel in WHEEL_ORDER
+            }
+            imu = self._supervisor.verdict(StreamKind.IMU, None)
+            host = self._host.counters()
+            warnings = list(self._warnings)
         late50, late99, late999 = self._lateness.percentiles_s(50, 99, 99.9)
         cpu50, cpu99 = self._cpu.percentiles_s(50, 99)
         boards = []
-        for view, wheel in zip(views, WHEEL_ORDER, strict=True):
+        for view, wheel, problem in zip(views, WHEEL_ORDER, problems, strict=True):
             st = snap.status.get(wheel)
             fb = snap.feedback.get(wheel)
             direction = self._cfg.wheels[wheel].direction
@@ -144,8 +179,14 @@ class DriveLoop:
                     self._cfg.wheels[wheel].node_id,
                     _rejected(st.status) if st is not None else None,
                     direction * fb.velocity_radps if fb is not None else None,
+                    feedback=streams[(StreamKind.FEEDBACK, wheel)],
+                    status=streams[(StreamKind.STATUS, wheel)],
+                    problem=problem,
                 )
             )
+        if imu is not None and imu.state is StreamState.INVALID and imu.problem is not None:
+            warnings.append(f"{imu.problem.text}: the odometry runs on the wheels alone")
+        warnings.extend(_link_warnings(snap.stats))
         return HealthSnapshot(
             stamp_s=now,
             state=state,
@@ -154,7 +195,11 @@ class DriveLoop:
             target=last.target if last else Twist.zero(),
             commanded=last.commanded if last else Twist.zero(),
             wheel_speeds=last.wheel_speeds if last else WheelSpeeds.zero(),
-            link=snap.stats,
+            link=dataclasses.replace(
+                snap.stats,
+                warnings=tuple(warnings),
+                transmit_failures_in_window=host.transmit_failures_in_window,
+            ),
             setpoints=setpoints,
             loop=LoopStats(
                 loop_hz=self._cfg.control.loop_hz,
@@ -167,10 +212,18 @@ class DriveLoop:
                 lateness_max_s=self._lateness.max_s,
                 cpu_p50_s=cpu50,
                 cpu_p99_s=cpu99,
+                stalls=host.stalls,
+                max_gap_s=host.max_gap_s,
             ),
             receiver_alive=self._receiver_alive,
             realtime=tuple(self._rt_report.lines()) if self._rt_report else (),
         )
+
+    def _stream_health(self, kind: StreamKind, wheel: Wheel) -> StreamHealth | None:
+        verdict = self._supervisor.verdict(kind, wheel)
+        if verdict is None:
+            return None
+        return StreamHealth.from_verdict(verdict, self._supervisor.rule((kind, wheel)))
 
     # -- one cycle -------------------------------------------------------------------------------
 
@@ -179,21 +232,42 @@ class DriveLoop:
         dt = self._period_s if self._last_now_s is None else now_s - self._last_now_s
         self._last_now_s = now_s
         snap = self._hw.snapshot()
-        alive = now_s - snap.receiver_heartbeat_s <= self._receiver_timeout_s
-        self._receiver_alive = alive
         try:
             with self._lock:
-                result = self._ctl.step(now_s, dt, board_views(snap, now_s), alive)
+                self._supervisor.observe(snap.arrivals)
+                stats = snap.stats
+                host_problems = self._host.check(
+                    HostSample(
+                        now_s,
+                        dt,
+                        snap.receiver_heartbeat_s,
+                        stats.bus_off,
+                        stats.bus_off_count,
+                        stats.last_error,
+                    )
+                )
+                alive = not any(p.rule == reasons.RECEIVE_PATH_DEAD for p in host_problems)
+                self._receiver_alive = alive
+                views = board_views(snap, now_s, self._supervisor)
+                result = self._ctl.step(now_s, dt, views, alive, host_problems)
                 self._last = result
-        except Exception:
+        except Exception as exc:
             self._cycle_errors += 1
             self._error_log.exception("control cycle failed; commanding zero")
             with self._lock:
-                self._ctl.fault("internal error in the control cycle (see log)", now_s)
+                self._ctl.fault(
+                    Reason(
+                        reasons.HOST,
+                        reasons.CYCLE_FAILED,
+                        "control cycle",
+                        f"{type(exc).__name__}: {exc} (traceback in the log)",
+                    ),
+                    now_s,
+                )
                 zero = self._ctl.zero_commands()
-            self._hw.send(zero)
+            self._send(now_s, zero)
             return None
-        self._hw.send(result.messages)
+        self._send(now_s, result.messages)
         for observer in self._observers:
             try:
                 observer(now_s, result, snap)
@@ -201,6 +275,12 @@ class DriveLoop:
                 self._cycle_errors += 1
                 self._error_log.exception("cycle observer %r failed", observer)
         return result
+
+    def _send(self, now_s: float, messages: Sequence[Message]) -> None:
+        """Send one cycle's frames; the failures go to the host's transmit check."""
+        sent = self._hw.send(messages)
+        with self._lock:
+            self._host.record_send(now_s, len(messages) - sent)
 
     # -- thread ----------------------------------------------------------------------------------
 
@@ -227,12 +307,12 @@ class DriveLoop:
                 self._sleep(deadline - now)
                 now = self._clock()
             lateness = now - deadline
+            # Recorded before the re-alignment: a 1 s stall is 1 s late, not one period.
+            self._lateness.add(lateness)
             if lateness > period:
                 missed = int(lateness / period)
                 self._missed += missed
                 deadline += missed * period  # re-align; never burst to catch up
-                lateness = now - deadline
-            self._lateness.add(lateness)
             cpu0 = time.thread_time()
             self.run_cycle(now)
             self._cpu.add(time.thread_time() - cpu0)
@@ -273,6 +353,20 @@ class DriveLoop:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+
+def _link_warnings(stats: LinkStats) -> list[str]:
+    """The controller's error state, when it is worse than error-active but not bus-off (that
+    one is a FAULT)."""
+    if stats.error_state in ("warning", "passive"):
+        counters = ""
+        if stats.tx_error_counter is not None:
+            counters = f", tx/rx error counters {stats.tx_error_counter}/{stats.rx_error_counter}"
+        return [
+            f"bus: controller error-{stats.error_state} ({stats.last_error_frame}{counters}): "
+            "frames still go out, the bus has errors"
+        ]
+    return []
 
 
 def _rejected(status: WheelStatus) -> int | None:

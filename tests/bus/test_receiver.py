@@ -22,13 +22,24 @@ from firmware_proto.messages import (
     WheelStatus,
 )
 from mecanum_drive.bus.can_port import CanDriveHardware
+from mecanum_drive.bus.port import LinkStats
 from mecanum_drive.bus.receiver import (
+    ARRIVAL_WINDOW,
+    CAN_ERR_ACK,
     CAN_ERR_BUSOFF,
+    CAN_ERR_CNT,
+    CAN_ERR_CRTL,
+    CAN_ERR_CRTL_RX_WARNING,
+    CAN_ERR_CRTL_TX_PASSIVE,
+    CAN_ERR_CRTL_TX_WARNING,
+    CAN_ERR_PROT,
     CAN_ERR_RESTARTED,
     FrameKind,
     FrameReceiver,
     TxCounters,
+    describe_error_frame,
 )
+from mecanum_drive.command.supervision import StreamKind
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.wheels import Wheel
 from tests.helpers import wait_for
@@ -116,6 +127,64 @@ def test_receiver_counts_what_it_cannot_use(robot_config: RobotConfig) -> None:
     # A send error is the last error shown, over a receive-side one.
     stats = rx.snapshot(1.1, TxCounters(send_errors=1, last_error="send: ENOBUFS")).stats
     assert stats.last_error == "send: ENOBUFS"
+
+
+def test_receiver_hands_every_supervised_frame_to_the_supervision(
+    robot_config: RobotConfig,
+) -> None:
+    """Good, repeated and refused frames of a board's streams all go out as arrivals, in order,
+    numbered, timed by the bus where it said when; other frames do not."""
+    rx = FrameReceiver(robot_config)
+    rx.receive(_feedback(0, 10, 3), 1.0, 0.995)
+    rx.receive(_feedback(0, 20, 3), 1.01)  # repeated: dropped as a sample, still an arrival
+    bad = _feedback(2, 5, 4)
+    rx.receive(_raw(bad.arbitration_id, bytes([bad.data[0] ^ 1]) + bytes(bad.data[1:])), 1.02)
+    status = WheelStatus(1, BoardState.ARMED, FaultFlags(0), 24.0, 1.0, 35.0, 1, 0, 0, 7)
+    rx.receive(_frame(status), 1.03, 1.029)
+    rx.receive(_frame(ImuYawRate(0.25, True, 5)), 1.04)
+    rx.receive(_raw(0x7FF, b"\x00"), 1.05)  # not a protocol id: no stream
+    rx.receive(_feedback(9, 5, 0), 1.06)  # a board no wheel has: no stream
+    arrivals = rx.snapshot(1.06, TxCounters()).arrivals
+    assert [(a.seq, a.kind, a.wheel, a.stamp_s, a.counter, a.error) for a in arrivals] == [
+        (0, StreamKind.FEEDBACK, Wheel.FRONT_LEFT, 0.995, 3, None),
+        (1, StreamKind.FEEDBACK, Wheel.FRONT_LEFT, 1.01, 3, None),
+        (2, StreamKind.FEEDBACK, Wheel.REAR_LEFT, 1.02, None, "CrcError"),
+        (3, StreamKind.STATUS, Wheel.FRONT_RIGHT, 1.029, 7, None),
+        (4, StreamKind.IMU, None, 1.04, 5, None),
+    ]
+    for i in range(ARRIVAL_WINDOW + 10):  # a bounded window of the newest
+        rx.receive(_feedback(3, i, i % 16), 2.0 + i * 0.01)
+    arrivals = rx.snapshot(3.0, TxCounters()).arrivals
+    assert len(arrivals) == ARRIVAL_WINDOW
+    assert arrivals[-1].seq == 5 + ARRIVAL_WINDOW + 9
+
+
+def test_receiver_follows_the_controllers_error_state(robot_config: RobotConfig) -> None:
+    """SocketCAN error frames (linux/can/error.h): warning, passive, bus-off, restarted."""
+    rx = FrameReceiver(robot_config)
+
+    def error(arbitration_id: int, data: bytes = bytes(8)) -> LinkStats:
+        rx.receive(can.Message(arbitration_id=arbitration_id, data=data, is_error_frame=True), 1.0)
+        return rx.snapshot(1.0, TxCounters()).stats
+
+    assert rx.snapshot(1.0, TxCounters()).stats.error_state == "active"
+    stats = error(
+        CAN_ERR_CRTL | CAN_ERR_CNT, bytes([0, CAN_ERR_CRTL_TX_WARNING, 0, 0, 0, 0, 97, 3])
+    )
+    assert (stats.error_state, stats.tx_error_counter, stats.rx_error_counter) == ("warning", 97, 3)
+    assert stats.last_error_frame == "controller (tx warning), error counters"
+    stats = error(CAN_ERR_CRTL, bytes([0, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0]))
+    assert (stats.error_state, stats.error_passive_events) == ("passive", 1)
+    stats = error(CAN_ERR_BUSOFF)
+    assert (stats.error_state, stats.bus_off, stats.bus_off_count) == ("bus-off", True, 1)
+    stats = error(CAN_ERR_CRTL, bytes([0, CAN_ERR_CRTL_RX_WARNING, 0, 0, 0, 0, 0, 0]))
+    assert stats.error_state == "bus-off"  # only a restart ends a bus-off
+    stats = error(CAN_ERR_RESTARTED)
+    assert (stats.error_state, stats.bus_off, stats.bus_off_count) == ("active", False, 1)
+    stats = error(CAN_ERR_BUSOFF)
+    assert stats.bus_off_count == 2
+    assert stats.error_frames == 6
+    assert describe_error_frame(CAN_ERR_PROT | CAN_ERR_ACK, b"") == "protocol violation, no ack"
 
 
 def test_receiver_ignores_boards_no_wheel_is_configured_with(robot_config: RobotConfig) -> None:

@@ -91,10 +91,10 @@ def test_arm_refused_when_a_board_has_no_status() -> None:
     views = boards(status_age_s=None, state=None)
     out = fsm.step(0.0, views, True)
     assert out.state is DriveState.DISABLED
-    assert out.reason == "arm pending: rear_left: no status received"
+    assert out.reason == "arm pending: rear_left: never received (WheelStatus)"
     out = fsm.step(1.0, views, True)
     assert out.state is DriveState.DISABLED
-    assert out.reason == "arm refused: rear_left: no status received"
+    assert out.reason == "arm refused: rear_left: never received (WheelStatus)"
     assert out.actions == ()
     # The refused request is gone: fresh boards later do not arm by themselves.
     assert fsm.step(1.1, boards(), True).state is DriveState.DISABLED
@@ -116,13 +116,22 @@ def test_arm_waits_for_status_after_clear_faults() -> None:
 @pytest.mark.parametrize(
     ("override", "reason"),
     [
-        ({"status_age_s": 0.4}, "rear_left: status stale (0.400 s > 0.35 s)"),
-        ({"feedback_age_s": 0.2}, "rear_left: feedback stale (0.200 s > 0.1 s)"),
-        ({"faults": FaultFlags.OVER_CURRENT}, "rear_left: fault OVER_CURRENT"),
-        ({"feedback_fault": True}, "rear_left: board in FAULT"),
+        (
+            {"status_age_s": 0.4},
+            "rear_left: stale (WheelStatus: 0.400 s > health.status_timeout_s 0.35 s)",
+        ),
+        (
+            {"feedback_age_s": 0.2},
+            "rear_left: stale (WheelFeedback: 0.200 s > health.feedback_timeout_s 0.1 s)",
+        ),
+        (
+            {"faults": FaultFlags.OVER_CURRENT},
+            "rear_left: fault OVER_CURRENT (WheelStatus: latched)",
+        ),
+        ({"feedback_fault": True}, "rear_left: in FAULT (WheelFeedback: FAULT flag set)"),
         (
             {"armed": False, "state": BoardState.IDLE},
-            "rear_left: no longer armed (board state IDLE)",
+            "rear_left: not armed (WheelStatus: state IDLE)",
         ),
     ],
 )
@@ -208,3 +217,74 @@ def test_internal_fault() -> None:
     fsm.step(0.2, boards(), True)
     fsm.fault("another", 0.3)
     assert fsm.state is DriveState.ESTOP
+
+
+def test_a_board_of_another_protocol_major_never_arms() -> None:
+    """Issue 14 defect 4: the reason names the board and both versions."""
+    fsm = DriveStateMachine(HEALTH, protocol_major=1)
+    fsm.request(Request.ARM)
+    views = boards(firmware_major=2)
+    assert fsm.step(0.0, views, True).state is DriveState.DISABLED
+    out = fsm.step(1.0, views, True)
+    assert out.state is DriveState.DISABLED
+    assert out.actions == ()
+    assert out.reason == (
+        "arm refused: rear_left: firmware mismatch (WheelStatus: protocol major 2, expected 1 "
+        "(the DBC's ProtocolVersion))"
+    )
+    # And an armed drive faults on it (a board swapped while running).
+    fsm = DriveStateMachine(HEALTH, protocol_major=1)
+    fsm.request(Request.ARM)
+    fsm.step(0.0, boards(), True)
+    fsm.step(0.05, boards(all_armed=True), True)
+    out = fsm.step(0.1, boards(all_armed=True, firmware_major=2), True)
+    assert out.state is DriveState.FAULT
+    assert fsm.cause is not None
+    assert fsm.cause.rule == "firmware mismatch"
+
+
+def test_not_armed_names_the_frame_that_says_so() -> None:
+    """Issue 14 defect 7: "no longer armed (board state ARMED)": the newest feedback had its
+    ARMED flag clear while the older status still said ARMED.  The reason names the frame."""
+    fsm = active_fsm()
+    out = fsm.step(
+        0.1,
+        boards(all_armed=True, armed=False, armed_from="WheelFeedback", state=BoardState.ARMED),
+        True,
+    )
+    assert out.state is DriveState.FAULT
+    assert out.reason == "rear_left: not armed (WheelFeedback: ARMED flag clear)"
+    assert "board state ARMED" not in out.reason
+
+
+def test_host_problems_come_before_the_boards() -> None:
+    from mecanum_drive.command.reasons import Reason
+
+    fsm = active_fsm()
+    stall = Reason("host", "stalled", "control cycle", "1.000 s between two cycles")
+    out = fsm.step(0.1, boards(all_armed=True, status_age_s=9.0), True, (stall,))
+    assert out.state is DriveState.FAULT
+    assert out.reason == stall.text
+    assert fsm.cause == stall
+
+
+def test_every_board_silent_is_the_bus() -> None:
+    fsm = active_fsm()
+    silent = [dataclasses.replace(b, feedback_age_s=0.15) for b in boards(all_armed=True)]
+    out = fsm.step(0.1, silent, True)
+    assert out.state is DriveState.FAULT
+    assert out.reason.startswith("bus: silent (WheelFeedback: no frame from any board for 0.150 s")
+
+
+def test_a_stream_in_init_holds_an_arm_back_but_faults_nothing() -> None:
+    from mecanum_drive.command.reasons import Reason
+
+    starting = Reason("rear_left", "starting", "WheelStatus", "INIT: 1 of 2 frames in sequence")
+    fsm = DriveStateMachine(HEALTH)
+    fsm.request(Request.ARM)
+    out = fsm.step(0.0, boards(status_problem=starting), True)
+    assert out.state is DriveState.DISABLED
+    assert out.reason == f"arm pending: {starting.text}"
+    assert fsm.step(0.1, boards(), True).state is DriveState.ARMING
+    out = fsm.step(0.15, boards(all_armed=True, status_problem=starting), True)
+    assert out.state is DriveState.ACTIVE

@@ -130,7 +130,7 @@ def test_silent_board_faults_within_status_timeout_plus_two_cycles(
         assert t - silent_since < 0.5
     # Feedback stale (0.1 s) trips first; in any case within status timeout + 2 cycles.
     assert t - silent_since <= robot_config.health.status_timeout_s + 0.02
-    assert loop.health().reason.startswith("rear_right: feedback stale")
+    assert loop.health().reason.startswith("rear_right: stale (WheelFeedback: ")
     assert all(
         c.velocity_radps == 0.0 and c.mode is CommandMode.HOLD for c in commands(hw.sent[-5:])
     )
@@ -156,7 +156,9 @@ def test_hung_receiver_faults_after_health_receiver_timeout(
         t = _tick(loop, hw, t)
         assert t - stopped < 2.0
     assert receiver_timeout_s < t - stopped <= receiver_timeout_s + 0.015
-    assert loop.health().reason == "receive path dead (no frames processed)"
+    assert loop.health().reason.startswith(
+        "host: receive path dead (receive thread: no wake-up for "
+    )
 
 
 def test_exception_in_cycle_faults_and_commands_zero(robot_config: RobotConfig) -> None:
@@ -387,3 +389,36 @@ def test_can_port_stamps_samples_with_the_bus_timestamp_when_plausible(
         assert snap.stats.reader_stamped_frames == 3
     finally:
         hw.close()
+
+
+def test_loop_lateness_shows_a_one_second_stall_in_full(robot_config: RobotConfig) -> None:
+    """Issue 14 defect 2: a 1 s stall at 100 Hz gave 99 missed cycles but a lateness_max of
+    1.38 ms: the lateness was recorded after the deadline had moved on.  The loop's own thread
+    function, on a fake clock, with one cycle that takes a second."""
+    hw = FakeHardware(robot_config)
+    clock = [0.0]
+    cycles = [0]
+
+    def sleep(seconds: float) -> None:
+        clock[0] += seconds
+
+    loop = DriveLoop(robot_config, hw, clock=lambda: clock[0], sleep=sleep, realtime=False)
+    run_cycle = loop.run_cycle
+
+    def timed_cycle(now_s: float) -> object:
+        hw.now = now_s
+        cycles[0] += 1
+        if cycles[0] == 10:
+            clock[0] += 1.0  # this cycle stalls for a second
+        if cycles[0] == 30:
+            loop._running.clear()
+        return run_cycle(now_s)
+
+    loop.run_cycle = timed_cycle  # type: ignore[method-assign]
+    loop._running.set()
+    loop._main()
+    stats = loop.health().loop
+    # The cycle after the stall was due 10 ms after the stalled one began: it woke 0.99 s
+    # late, 99 periods (as the issue saw), and its lateness says so.
+    assert stats.missed_cycles == 99
+    assert stats.lateness_max_s == pytest.approx(0.99)
