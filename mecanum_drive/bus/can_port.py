@@ -9,11 +9,16 @@ loop detect a dead or hung receive path.  Sends are non-blocking: a full kernel 
 a link error drops the frame and counts it, because a queued stale motor command is worse than
 none.  Kernel-side id filters (``can_filters``) keep other traffic off this process's CPU on
 SocketCAN; other interfaces apply them in software.
+
+:func:`restart_ms_warning` reads a SocketCAN interface's ``restart-ms`` (``ip -details link
+show``): 0 means a controller that went bus-off stays off until someone restarts it by hand.
 """
 
 from __future__ import annotations
 
 import logging
+import re
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -37,6 +42,51 @@ log = logging.getLogger(__name__)
 RECV_TIMEOUT_S = 0.02
 #: A gap this long between two of the reader's wake-ups logs a warning (throttled), s.
 READER_STALL_WARN_S = 0.1
+#: How long ``ip -details link show`` may take, s.
+IP_TIMEOUT_S = 2.0
+
+_RESTART_MS = re.compile(r"\brestart-ms (\d+)\b")
+
+
+def socketcan_restart_ms(channel: str, *, ip_command: Sequence[str] = ("ip",)) -> int | None:
+    """The ``restart-ms`` of a SocketCAN interface, from ``ip -details link show dev CHANNEL``
+    (the kernel's ``IFLA_CAN_RESTART_MS``; sysfs does not show it).
+
+    :param ip_command: the ``ip`` program (and any leading arguments).
+    :returns: milliseconds (0: no automatic restart after bus-off), or None: no such
+        interface, not a CAN controller (vcan has no restart-ms: it never goes bus-off), or no
+        ``ip`` program.
+    """
+    try:
+        shown = subprocess.run(
+            [*ip_command, "-details", "link", "show", "dev", channel],
+            capture_output=True,
+            text=True,
+            timeout=IP_TIMEOUT_S,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if shown.returncode != 0:
+        return None
+    found = _RESTART_MS.search(shown.stdout)
+    return int(found.group(1)) if found else None
+
+
+def restart_ms_warning(can_cfg: CanConfig, *, ip_command: Sequence[str] = ("ip",)) -> str | None:
+    """A warning when the configured SocketCAN interface restarts no controller after bus-off
+    (``restart-ms`` 0), else None (another interface, vcan, restart-ms set, or unknown)."""
+    if can_cfg.interface != "socketcan":
+        return None
+    channel = can_cfg.channel
+    if socketcan_restart_ms(channel, ip_command=ip_command) != 0:
+        return None
+    return (
+        f"{channel}: restart-ms is 0: after a bus-off the controller stays off until "
+        f"'ip link set {channel} type can restart'; set one (ip link set {channel} down; ip "
+        f"link set {channel} type can restart-ms 100; ip link set {channel} up).  The drive "
+        "faults on bus-off either way and waits for clear_faults and arm"
+    )
 
 
 def open_bus(

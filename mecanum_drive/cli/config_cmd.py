@@ -28,9 +28,14 @@ def register(subparsers: Any) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from mecanum_drive.bus.can_port import restart_ms_warning  # python-can: not for --help
+
     cfg = load_config(args.file)
     resolved = cfg.to_dict()
     budget = _bus_load_lines(cfg)
+    restart = restart_ms_warning(cfg.can)
+    if restart is not None:
+        budget.append(f"# WARNING: {restart}")
     if args.json:
         print(json.dumps(resolved, indent=2))
         print("\n".join(budget), file=sys.stderr)  # stdout stays pure JSON

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -58,3 +59,54 @@ def test_config_check_readme_example_reports_exactly_its_two_problems(
     example = _readme_example()
     assert example[0] == "$ mecanum-drive config check config/robot.yaml"
     assert example[1:] == err.splitlines()
+
+
+def _fake_ip(tmp_path: Path, output: str) -> Path:
+    """An ``ip`` program that prints ``output`` (what ``ip -details link show`` would)."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir(parents=True)
+    ip = bin_dir / "ip"
+    ip.write_text(f"#!/bin/sh\ncat <<'OUT'\n{output}\nOUT\n", encoding="utf-8")
+    ip.chmod(0o755)
+    return bin_dir
+
+
+CAN0_DETAILS = """3: can0: <NOARP,UP,LOWER_UP,ECHO> mtu 16 qdisc pfifo_fast state UP mode DEFAULT
+    link/can  promiscuity 0 allmulti 0 minmtu 0 maxmtu 0
+    can state ERROR-ACTIVE (berr-counter tx 0 rx 0) restart-ms {restart}
+          bitrate 500000 sample-point 0.875"""
+
+
+@pytest.mark.parametrize(("restart", "warned"), [(0, True), (100, False)])
+def test_config_check_warns_when_restart_ms_is_0(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    restart: int,
+    warned: bool,
+) -> None:
+    """A SocketCAN controller with restart-ms 0 stays bus-off for good: ``config check`` says
+    so (config/robot.yaml's interface is socketcan on can0)."""
+    bin_dir = _fake_ip(tmp_path, CAN0_DETAILS.format(restart=restart))
+    monkeypatch.setenv("PATH", f"{bin_dir}:{os.environ['PATH']}")
+    assert main(["config", "check", str(DEFAULT_CONFIG)]) == 0
+    out = capsys.readouterr().out
+    warning = "# WARNING: can0: restart-ms is 0: after a bus-off the controller stays off"
+    assert (warning in out) is warned, out[:2000]
+
+
+def test_restart_ms_is_read_from_ip_and_absent_on_vcan(tmp_path: Path) -> None:
+    from mecanum_drive.bus.can_port import socketcan_restart_ms
+
+    can0 = _fake_ip(tmp_path / "a", CAN0_DETAILS.format(restart=250)) / "ip"
+    vcan0 = (
+        _fake_ip(
+            tmp_path / "b",
+            "4: vcan0: <NOARP,UP,LOWER_UP> mtu 72 qdisc noqueue state UNKNOWN\n"
+            "    link/can  promiscuity 0 allmulti 0 minmtu 0 maxmtu 0\n    vcan numtxqueues 1",
+        )
+        / "ip"
+    )
+    assert socketcan_restart_ms("can0", ip_command=[str(can0)]) == 250
+    assert socketcan_restart_ms("vcan0", ip_command=[str(vcan0)]) is None
+    assert socketcan_restart_ms("can0", ip_command=[str(tmp_path / "no-such-ip")]) is None
