@@ -58,6 +58,7 @@ class ErrorCode(enum.StrEnum):
     UNSUPPORTED_VERSION = "unsupported_version"
     UNAVAILABLE = "unavailable"  # e.g. the truth topic when not simulating
     TOO_MANY_CLIENTS = "too_many_clients"
+    BUSY = "busy"  # set_twist while another client owns the drive (docs/api.md, "Arbitration")
     INTERNAL = "internal"
     # Client-side only (never sent by a server): see mecanum_drive.api.client.
     TIMEOUT = "timeout"

@@ -16,7 +16,10 @@ Start-up order (each step needs the one before; each is undone in reverse by ``s
 
 The main thread then supervises: it pets the systemd watchdog at half ``WATCHDOG_USEC`` only
 while control cycles advance, sends ``STATUS=`` periodically, and turns a dead server or
-simulator thread, or a control loop that stopped cycling, into a runtime fault.  SIGTERM, SIGINT
+simulator thread, or a control loop that stopped cycling, into a runtime fault.  A stop of the
+whole process (SIGSTOP, a machine that did not run it) is not the loop's fault: the main thread
+did not run either, and the loop reports it itself (``host: stalled``, a FAULT).  On SocketCAN,
+an interface whose ``restart-ms`` is 0 is warned about at start (log and health).  SIGTERM, SIGINT
 and SIGHUP (:mod:`mecanum_drive.runtime.signals`) end the main loop; shutdown always runs:
 ``STOPPING=1``, the server closes, the loop's safe shutdown (zero commands, DISARM, bus
 closed), the recorder flushes, the simulator stops.
@@ -269,7 +272,7 @@ class Daemon:
 
     def startup(self) -> None:
         """Bring everything up, in the order of the module docstring."""
-        from mecanum_drive.bus.can_port import open_drive_bus
+        from mecanum_drive.bus.can_port import open_drive_bus, restart_ms_warning
         from mecanum_drive.runtime.drive import build_drive
 
         cfg = self.cfg
@@ -307,12 +310,18 @@ class Daemon:
         drive = build_drive(cfg, open_drive_bus(cfg), on_frame=self.recorder)
         self.drive = drive
         self.hardware, self.odometry, self.loop = drive.hardware, drive.odometry, drive.loop
+        restart = restart_ms_warning(cfg.can)
+        if restart is not None:
+            log.warning("%s", restart)
+            drive.loop.add_warning(restart)
         # 5. The control loop runs.
         drive.start()
         self._wait_for_cycles()
         # 6. Clients.
         backend = DaemonBackend(cfg, self.loop, self.odometry, self.sim)
-        self.server = DriveServer(backend, cfg.daemon, bound=bound)
+        self.server = DriveServer(
+            backend, cfg.daemon, bound=bound, ownership_timeout_s=cfg.control.cmd_timeout_s
+        )
         self._bound = None
         self.server.start()
         self.notifier.ready(self._status_text())
@@ -371,8 +380,18 @@ class Daemon:
         pet_cycles = -1
         waits = [SUPERVISE_PERIOD_S, status_every_s] + ([pet_every_s] if pet_every_s else [])
         period = min(waits)
+        woke = now
         while not self._wait_for_exit(period):
             now = time.monotonic()
+            if now - woke > LOOP_STALL_S / 2.0:
+                # This thread did not run either: the whole process was stopped, and the loop
+                # (which says so itself) gets its time to run a cycle again.
+                log.warning(
+                    "the daemon did not run for %.1f s (stopped, or the machine did not run it)",
+                    now - woke,
+                )
+                last_progress = now
+            woke = now
             if self.sim is not None:
                 self.sim.check()
             if not server.alive:

@@ -15,6 +15,18 @@ protocol on top, so nothing a client does can block the control loop:
   receive buffer is full loses that packet (counted; an event's ``seq`` shows the gap).
 * **Disconnect**: a client that vanishes while it was driving (the last twist came from it and
   was not zero) gets its twist zeroed at once, without waiting for ``control.cmd_timeout_s``.
+* **Arbitration**: the first client to send a non-zero twist owns the drive until it sends a
+  zero twist, disconnects, or sends none for ``ownership_timeout_s`` (``control.cmd_timeout_s``:
+  by then the loop has stopped listening to it anyway).  Another client's ``set_twist`` (zero
+  too: it would stop the owner) is refused with ``busy``, naming the owner.  ``estop``,
+  ``disarm``, ``arm`` and ``clear_faults`` are accepted from anyone.
+* **The e-stop is never refused**: beyond ``daemon.max_clients`` a connection is still accepted,
+  into one of :data:`ESTOP_SLOTS` reserved slots (the oldest of them gives way to a newer one):
+  its first request is served only if it is ``estop`` (anything else is answered
+  ``too_many_clients`` with its id), and the connection is closed after that request, or after
+  :data:`ESTOP_SLOT_S` without one (then with the unsolicited ``too_many_clients``).  An
+  ``estop`` is also served from a client over its rate limit: it is looked for in the packets
+  dropped unparsed (a byte search, then the parse).
 
 :meth:`DriveServer.serve_once` is one wake-up of the thread; tests call it directly.
 """
@@ -70,6 +82,13 @@ log = logging.getLogger(__name__)
 
 #: How long a client that overran its rate limit by a whole burst is not read, s.
 MUTE_S = 0.1
+#: Connections accepted beyond ``daemon.max_clients``, for an e-stop only.
+ESTOP_SLOTS = 4
+#: How long such a connection may stay without sending its request, s.
+ESTOP_SLOT_S = 1.0
+#: What a packet holding an estop request contains, whatever its spacing (checked first, so a
+#: flood costs a byte search per packet, not a parse).
+_ESTOP_BYTES = b'"estop"'
 #: What a user can do about a configured socket path that cannot be used.
 SOCKET_PATH_HINT = "pass --socket PATH or set daemon.socket_path"
 
@@ -120,6 +139,13 @@ class ServerCounters:
     event_drops: int = 0
     zeroed_on_disconnect: int = 0
     errors: dict[str, int] = field(default_factory=dict)
+    #: Connections beyond daemon.max_clients: taken into an e-stop slot, and closed.
+    estop_slot_connections: int = 0
+    estop_slot_refusals: int = 0
+    #: E-stops served from a client over its rate limit, or from an e-stop slot.
+    estops_past_limits: int = 0
+    #: Twists refused because another client owns the drive.
+    busy: int = 0
 
 
 @dataclass(slots=True)
@@ -133,12 +159,18 @@ class _Subscription:
 class _Client(Connection):
     tokens: float
     refilled_s: float
+    connected_s: float
     overflow: int = 0
     subscription: _Subscription | None = None
     seq: int = 0
+    #: The client owns the drive (it sent the last non-zero twist).
     driving: bool = False
+    #: When it last sent a non-zero twist (for the ownership timeout).
+    drove_s: float = 0.0
     rate_limited: int = 0
     events_dropped: int = 0
+    #: Beyond daemon.max_clients: one e-stop, nothing else.
+    estop_slot: bool = False
 
 
 class DriveServer(PacketServer[_Client]):
@@ -149,6 +181,8 @@ class DriveServer(PacketServer[_Client]):
     :param path: the socket path (default: ``cfg.socket_path``).
     :param bound: a socket already bound by :func:`bind_socket` (then ``path`` is its path).
     :param clock: monotonic seconds (injectable for tests).
+    :param ownership_timeout_s: a client owns the drive this long after its last non-zero
+        twist (``control.cmd_timeout_s``).
     """
 
     thread_name = "mecanum-api"
@@ -161,16 +195,21 @@ class DriveServer(PacketServer[_Client]):
         path: str | None = None,
         bound: BoundSocket | None = None,
         clock: Callable[[], float] = time.monotonic,
+        ownership_timeout_s: float = 0.5,
     ) -> None:
+        # The transport never refuses: beyond max_clients a connection takes an e-stop slot
+        # (new_connection makes room by closing the oldest such one).
         super().__init__(
             bound.path if bound is not None else (path if path is not None else cfg.socket_path),
-            max_clients=cfg.max_clients,
+            max_clients=cfg.max_clients + ESTOP_SLOTS + 1,
             max_packet_bytes=MAX_REQUEST_BYTES,
             logger=log,
             clock=clock,
         )
         self._backend = backend
         self._cfg = cfg
+        self._ownership_timeout_s = ownership_timeout_s
+        self._owner: _Client | None = None
         self._unserved = bound
         self._ctx = ParseContext(max_rate_hz=cfg.telemetry_hz, topics=backend.topics())
         self._counters = ServerCounters()
@@ -196,6 +235,7 @@ class DriveServer(PacketServer[_Client]):
     def counters(self) -> dict[str, Any]:
         """The counters and the connected clients (any thread)."""
         transport = self.transport_counters()
+        connections = self.connections()
         clients = [
             {
                 "name": cl.name,
@@ -204,15 +244,23 @@ class DriveServer(PacketServer[_Client]):
                 "rate_limited": cl.rate_limited,
                 "events_dropped": cl.events_dropped,
                 "subscribed": cl.subscription is not None,
+                "driving": cl.driving,
             }
-            for cl in self.connections()
+            for cl in connections
+            if not cl.estop_slot
         ]
+        owner = self._owner
         with self._counters_lock:
             c = self._counters
             return {
                 "clients": clients,
+                "owner": None if owner is None else {"name": owner.name, "pid": owner.peer.pid},
+                "estop_slots_in_use": sum(1 for cl in connections if cl.estop_slot),
+                "estop_slot_connections": c.estop_slot_connections,
+                "estops_past_limits": c.estops_past_limits,
+                "busy": c.busy,
                 "accepted": transport.accepted,
-                "refused": transport.refused,
+                "refused": transport.refused + c.estop_slot_refusals,
                 "disconnected": transport.disconnected,
                 "packets": transport.packets,
                 "requests_ok": c.requests_ok,
@@ -229,13 +277,29 @@ class DriveServer(PacketServer[_Client]):
     # -- connections -----------------------------------------------------------------------------
 
     def new_connection(self, sock: socket.socket, peer: PeerCredentials) -> _Client:
+        now = self._clock()
+        connected = list(self._clients.values())
+        slots = sorted((c for c in connected if c.estop_slot), key=lambda c: c.connected_s)
+        estop_slot = len(connected) - len(slots) >= self._cfg.max_clients
+        if estop_slot:
+            if len(slots) >= ESTOP_SLOTS:  # the oldest e-stop slot gives way
+                self._refuse(slots[0], "an e-stop slot was needed for a newer connection")
+            self._count(estop_slot_connections=1)
+            self._refusal_log.warning(
+                "client pid %d: %d clients connected (daemon.max_clients): taken into an "
+                "e-stop slot (an estop is served, anything else refused)",
+                peer.pid,
+                self._cfg.max_clients,
+            )
         return _Client(
             sock=sock,
             fd=sock.fileno(),
             peer=peer,
             name=f"pid {peer.pid}",
             tokens=float(self._cfg.client_burst),
-            refilled_s=self._clock(),
+            refilled_s=now,
+            connected_s=now,
+            estop_slot=estop_slot,
         )
 
     def refusal(self) -> bytes:
@@ -243,12 +307,21 @@ class DriveServer(PacketServer[_Client]):
             reply_error(
                 None,
                 ErrorCode.TOO_MANY_CLIENTS,
-                f"at most {self._cfg.max_clients} clients (daemon.max_clients)",
+                f"at most {self._cfg.max_clients} clients (daemon.max_clients); an estop is "
+                "still served from a connection beyond them",
             )
         )
 
+    def _refuse(self, conn: _Client, why: str) -> None:
+        """Send the unsolicited refusal to a connection in an e-stop slot and close it."""
+        self.send(conn, self.refusal())
+        self._count(estop_slot_refusals=1)
+        self.drop(conn, why)
+
     def on_disconnect(self, conn: _Client, why: str) -> None:
         del why
+        if conn is self._owner:
+            self._owner = None
         if not conn.driving:
             return
         try:
@@ -260,17 +333,51 @@ class DriveServer(PacketServer[_Client]):
         log.warning("client %s vanished while driving: twist set to zero", conn.name)
 
     def handle_packet(self, conn: _Client, packet: bytes) -> None:
-        if self._take_token(conn):
+        if conn.estop_slot:
+            self._handle_in_estop_slot(conn, packet)
+        elif self._take_token(conn):
             self._handle(conn, packet)
-        elif conn.overflow >= self._cfg.client_burst:
-            self._mute(conn)
+        else:
+            if _ESTOP_BYTES in packet and _is_estop(packet, self._ctx):
+                self._count(estops_past_limits=1)
+                self._handle(conn, packet)
+            if conn.overflow >= self._cfg.client_burst and self.is_connected(conn):
+                self._mute(conn)
+
+    def _handle_in_estop_slot(self, conn: _Client, packet: bytes) -> None:
+        """The one request of a connection beyond max_clients: an estop, or a refusal."""
+        if _is_estop(packet, self._ctx):
+            self._count(estops_past_limits=1)
+            self._handle(conn, packet)
+            self.drop(conn, "served its estop from an e-stop slot")
+            return
+        request_id = None
+        try:
+            request_id = parse_request(packet, self._ctx).id
+        except RequestError as exc:
+            request_id = exc.request_id
+        reply = reply_error(
+            request_id,
+            ErrorCode.TOO_MANY_CLIENTS,
+            f"at most {self._cfg.max_clients} clients (daemon.max_clients): a connection beyond "
+            "them may only send an estop",
+        )
+        self.send(conn, encode(reply))
+        self._count(estop_slot_refusals=1)
+        self._count_error(ErrorCode.TOO_MANY_CLIENTS)
+        self.drop(conn, "refused: too many clients (only an estop is served beyond them)")
 
     def next_due_s(self, now_s: float) -> float | None:
         del now_s
-        subs = [c.subscription for c in self._clients.values() if c.subscription is not None]
-        return min((sub.next_due_s for sub in subs), default=None)
+        clients = list(self._clients.values())
+        due = [c.subscription.next_due_s for c in clients if c.subscription is not None]
+        due += [c.connected_s + ESTOP_SLOT_S for c in clients if c.estop_slot]
+        return min(due, default=None)
 
     def after_wake(self, now_s: float) -> None:
+        for conn in [c for c in self._clients.values() if c.estop_slot]:
+            if now_s >= conn.connected_s + ESTOP_SLOT_S:
+                self._refuse(conn, f"sent no estop within {ESTOP_SLOT_S:g} s of an e-stop slot")
         self._publish(now_s)
 
     # -- rate limit ------------------------------------------------------------------------------
@@ -334,13 +441,15 @@ class DriveServer(PacketServer[_Client]):
     def _dispatch(self, client: _Client, request: ParsedRequest) -> Mapping[str, Any]:
         backend = self._backend
         if isinstance(request, SetTwist):
+            moving = request.vx != 0.0 or request.vy != 0.0 or request.wz != 0.0
+            self._arbitrate(client)
             try:
                 used = backend.set_twist(request.vx, request.vy, request.wz)
             except SetpointError as exc:
                 raise RequestError(
                     ErrorCode.OUT_OF_RANGE, f"{exc.reason} (got {exc.value!r})", exc.field
                 ) from exc
-            self._mark_driver(client, request.vx != 0.0 or request.vy != 0.0 or request.wz != 0.0)
+            self._mark_driver(client, moving)
             return used
         if isinstance(request, DriveCommand):
             return backend.command(request.command)
@@ -371,10 +480,43 @@ class DriveServer(PacketServer[_Client]):
         )
         return info
 
+    def _arbitrate(self, client: _Client) -> None:
+        """Refuse a twist from anyone but the drive's owner (see the module docstring).
+
+        :raises RequestError: ``busy``, naming the owner.
+        """
+        owner = self._owner
+        if owner is None or owner is client:
+            return
+        now = self._clock()
+        if now - owner.drove_s > self._ownership_timeout_s or not self.is_connected(owner):
+            log.info(
+                "client %s no longer owns the drive (no twist for %.2f s)",
+                owner.name,
+                now - owner.drove_s,
+            )
+            owner.driving = False
+            self._owner = None
+            return
+        self._count(busy=1)
+        raise RequestError(
+            ErrorCode.BUSY,
+            f"the drive is commanded by client {owner.name}, which owns it until it sends a "
+            f"zero twist, disconnects or sends none for {self._ownership_timeout_s:g} s "
+            "(control.cmd_timeout_s); estop and disarm are accepted from anyone",
+        )
+
     def _mark_driver(self, client: _Client, moving: bool) -> None:
-        for other in self._clients.values():
-            other.driving = False
-        client.driving = moving
+        if moving:
+            if self._owner is not client:
+                log.info("client %s owns the drive (it sent a non-zero twist)", client.name)
+            self._owner = client
+            client.driving = True
+            client.drove_s = self._clock()
+        elif self._owner is client:
+            log.info("client %s released the drive (zero twist)", client.name)
+            self._owner = None
+            client.driving = False
 
     # -- events ----------------------------------------------------------------------------------
 
@@ -422,6 +564,17 @@ class DriveServer(PacketServer[_Client]):
             self._counters.requests_failed += 1
             errors = self._counters.errors
             errors[code.value] = errors.get(code.value, 0) + 1
+
+
+def _is_estop(packet: bytes, ctx: ParseContext) -> bool:
+    """Whether a packet is a valid ``estop`` request (a byte search first: cheap on a flood)."""
+    if _ESTOP_BYTES not in packet:
+        return False
+    try:
+        request = parse_request(packet, ctx)
+    except RequestError:
+        return False
+    return isinstance(request, DriveCommand) and request.command is Command.ESTOP
 
 
 def bind_socket(path: str, cfg: DaemonConfig, *, option: str | None = None) -> BoundSocket:

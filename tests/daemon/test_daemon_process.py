@@ -514,3 +514,85 @@ def test_daemon_sighup_shuts_down_safely_and_removes_the_socket(tmp_path: Path) 
     last = _decode_tx(record)[-1]
     assert isinstance(last, BoardControl)
     assert last.action is BoardAction.DISARM
+
+
+def test_daemon_estop_gets_through_16_idle_clients_and_a_flood(daemon: Daemon) -> None:
+    """Issue 14 defect 6 and the e-stop that is never refused: idle connections fill
+    daemon.max_clients (16) beside a flooding one; a new client's estop still latches ESTOP
+    (it got a connection reset: the 17th connection was refused)."""
+    with daemon.client() as c:
+        daemon.arm(c)
+        idle = []
+        for _ in range(14):  # with c and the flooder: 16
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            sock.connect(str(daemon.socket_path))
+            idle.append(sock)
+        flood = subprocess.Popen(
+            [sys.executable, "-c", _FLOODER, str(daemon.socket_path), "4", "1", "20000"],
+            stdout=subprocess.PIPE,
+            cwd=REPO_ROOT,
+        )
+        try:
+            deadline = time.monotonic() + 10.0
+            while c.health()["server"]["rate_limited"] == 0:  # the flood is on
+                assert time.monotonic() < deadline, "the flood never started"
+                time.sleep(0.05)
+            assert len(c.health()["server"]["clients"]) == 16
+            for _ in range(2):  # a 17th and an 18th connection
+                with DriveClient(daemon.socket_path, timeout_s=2.0) as late:
+                    assert late.estop()["queued"] == "estop"
+            health = c.wait_state("ESTOP", timeout_s=2.0)
+            assert "e-stop" in health["reason"]
+            assert health["server"]["estops_past_limits"] >= 2
+        finally:
+            flood.kill()
+            flood.wait(10)
+            for sock in idle:
+                sock.close()
+
+
+def test_daemon_two_clients_commanding_opposite_twists_one_is_refused(daemon: Daemon) -> None:
+    """Issue 14 defect 8: two clients commanding opposite twists both got ``ok`` and the robot
+    barely moved.  The first owns the drive; the other is refused, naming it."""
+    with daemon.client() as a, DriveClient(daemon.socket_path, 2.0, name="other") as b:
+        a.hello()
+        daemon.arm(a)
+        a.subscribe(20.0, ["truth"])
+        end = time.monotonic() + 1.5
+        refusals = 0
+        while time.monotonic() < end:
+            a.set_twist(0.3, 0.0, 0.0)
+            with pytest.raises(DriveClientError) as refused:
+                b.set_twist(-0.3, 0.0, 0.0)
+            assert refused.value.code == "busy"
+            assert "'pytest'" in refused.value.message
+            refusals += 1
+            a.poll(0.05)
+        assert a.latest["truth"]["data"]["twist"]["vx"] > 0.25  # it drives as a commands
+        assert a.health()["server"]["busy"] >= refusals
+        b.estop()  # an e-stop from anyone
+        a.wait_state("ESTOP", timeout_s=2.0)
+
+
+@pytest.mark.parametrize("stop_s", [1.5, 3.0])
+def test_daemon_sigstop_sigcont_gives_one_stated_reason(tmp_path: Path, stop_s: float) -> None:
+    """Issue 14 defect 7: a 1-5 s process stop gave varying reasons (and one of 3 s ended the
+    daemon: its supervisor saw no cycle for 2 s).  Now it stays up, in FAULT, saying why."""
+    d = _start(tmp_path)
+    try:
+        with d.client() as c:
+            d.arm(c)
+            _drive_for(c, 0.2, 0.0, 0.0, 0.5)
+            d.proc.send_signal(signal.SIGSTOP)
+            time.sleep(stop_s)
+            d.proc.send_signal(signal.SIGCONT)
+            health = c.wait_state("FAULT", timeout_s=5.0)
+            assert health["reason"].startswith("host: stalled (control cycle: "), health["reason"]
+            time.sleep(0.5)
+            assert c.health()["reason"] == health["reason"]
+            assert d.proc.poll() is None
+            assert health["loop"]["stalls"] == 1
+            c.clear_faults()
+            d.arm(c)  # and it drives again after the explicit recovery
+    finally:
+        assert d.terminate() == 0, d.log()

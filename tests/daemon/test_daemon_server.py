@@ -18,7 +18,7 @@ import pytest
 
 from mecanum_drive.api.protocol import MAX_REQUEST_BYTES, Command, Topic, encode, event
 from mecanum_drive.config import DaemonConfig
-from mecanum_drive.daemon.server import MUTE_S, DriveServer, bind_socket
+from mecanum_drive.daemon.server import ESTOP_SLOT_S, ESTOP_SLOTS, MUTE_S, DriveServer, bind_socket
 from mecanum_drive.errors import ConfigError, DriveError, SetpointError
 
 
@@ -334,6 +334,9 @@ def test_server_refuses_a_client_beyond_max_clients(tmp_path: Path) -> None:
     for h in _harness(tmp_path, _config(max_clients=1)):
         first = h.connect()
         second = h.connect()
+        # Issue 14: it may still send an estop for ESTOP_SLOT_S; it sends nothing.
+        h.clock.now += ESTOP_SLOT_S
+        h.pump()
         refusal = json.loads(second.recv(65536))
         assert refusal["ok"] is False
         assert refusal["error"]["code"] == "too_many_clients"
@@ -368,3 +371,106 @@ def test_bind_refuses_a_regular_file_and_a_missing_directory(tmp_path: Path) -> 
 def test_bind_refuses_an_unknown_group(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"daemon\.socket_group"):
         bind_socket(str(tmp_path / "s"), _config(socket_group="no-such-group-here"))
+
+
+def _twist(vx: float, request_id: int = 1) -> dict[str, Any]:
+    return {"type": "set_twist", "id": request_id, "vx": vx, "vy": 0.0, "wz": 0.0}
+
+
+def test_server_arbitration_the_first_driver_owns_the_drive(harness: Harness) -> None:
+    """Issue 14 defect 8: two clients commanding opposite twists both got ``ok`` and the robot
+    barely moved.  The first to send a non-zero twist owns the drive; the other is refused,
+    naming the owner, until the owner lets go."""
+    a, b = harness.connect(), harness.connect()
+    harness.ask(a, {"type": "hello", "client": "planner"})
+    assert harness.ask(a, _twist(0.3))["ok"] is True
+    refused = harness.ask(b, _twist(-0.3, 7))
+    assert (refused["id"], refused["ok"], refused["error"]["code"]) == (7, False, "busy")
+    assert "'planner'" in refused["error"]["message"]
+    assert harness.ask(b, _twist(0.0, 8))["error"]["code"] == "busy"  # a zero would stop it
+    assert harness.backend.twists == [(0.3, 0.0, 0.0)]
+    # E-stop and disarm from anyone.
+    assert harness.ask(b, {"type": "estop"})["ok"] is True
+    assert harness.backend.commands == [Command.ESTOP]
+    counters = harness.server.counters()
+    assert counters["owner"]["name"] == f"'planner' (pid {os.getpid()})"
+    assert counters["busy"] == 2
+    # The owner sends zero: released; now b may drive.
+    assert harness.ask(a, _twist(0.0))["ok"] is True
+    assert harness.server.counters()["owner"] is None
+    assert harness.ask(b, _twist(-0.2))["ok"] is True
+    assert harness.ask(a, _twist(0.2))["error"]["code"] == "busy"
+    a.close()
+    b.close()
+
+
+def test_server_ownership_ends_with_the_timeout_and_the_disconnect(harness: Harness) -> None:
+    a, b = harness.connect(), harness.connect()
+    harness.ask(a, _twist(0.3))
+    harness.clock.now += 0.4  # within control.cmd_timeout_s (0.5 s) of a's last twist
+    assert harness.ask(b, _twist(-0.3))["error"]["code"] == "busy"
+    harness.clock.now += 0.2  # 0.6 s: the loop stopped listening to a; so does the server
+    assert harness.ask(b, _twist(-0.3))["ok"] is True
+    assert harness.ask(a, _twist(0.3))["error"]["code"] == "busy"
+    b.close()  # the owner vanishes: zeroed, released
+    harness.pump()
+    assert harness.backend.twists[-1] == (0.0, 0.0, 0.0)
+    assert harness.ask(a, _twist(0.3))["ok"] is True
+    a.close()
+
+
+def test_server_estop_gets_through_16_idle_clients_and_a_flood(harness: Harness) -> None:
+    """Issue 14 defect 6: 16 idle clients filled daemon.max_clients and a 17th client's estop
+    got a connection reset.  Now, with 15 idle clients and a flooding one, a 17th and an 18th
+    client's estops are served, and so is the flooder's own."""
+    idle = [harness.connect() for _ in range(15)]
+    flooder = harness.connect()
+    flooder.setblocking(False)
+    for _ in range(200):
+        try:
+            flooder.send(json.dumps(_twist(0.01)).encode())
+        except BlockingIOError:
+            break
+    harness.pump(5)
+    assert harness.server.counters()["mutes"] >= 1
+    for n in range(2):
+        late = harness.connect()
+        reply = harness.ask(late, {"type": "estop", "id": f"e{n}"})
+        assert (reply["id"], reply["ok"]) == (f"e{n}", True), reply
+        assert late.recv(65536) == b""  # served, then closed: the slot is free again
+        late.close()
+    assert harness.backend.commands == [Command.ESTOP, Command.ESTOP]
+    # The flooder's own estop, behind its dropped packets, past its rate limit.
+    harness.clock.now += MUTE_S + 0.01
+    harness.pump(5)
+    flooder.setblocking(True)
+    flooder.send(json.dumps({"type": "estop", "id": "mine"}).encode())
+    for _ in range(40):
+        harness.pump()
+        if len(harness.backend.commands) == 3:
+            break
+        harness.clock.now += MUTE_S + 0.01
+    assert harness.backend.commands == [Command.ESTOP] * 3
+    counters = harness.server.counters()
+    assert counters["estops_past_limits"] >= 2
+    assert len(counters["clients"]) == 16
+    for sock in [*idle, flooder]:
+        sock.close()
+
+
+def test_server_estop_slots_refuse_anything_else_and_make_room(tmp_path: Path) -> None:
+    for h in _harness(tmp_path, _config(max_clients=1)):
+        first = h.connect()
+        beyond = h.connect()
+        reply = h.ask(beyond, {"type": "get_health", "id": 3})
+        assert (reply["id"], reply["error"]["code"]) == (3, "too_many_clients")
+        assert beyond.recv(65536) == b""
+        # More connections than slots: the oldest slot gives way to the newest.
+        waiting = [h.connect() for _ in range(ESTOP_SLOTS + 1)]
+        refusal = json.loads(waiting[0].recv(65536))
+        assert (refusal["id"], refusal["error"]["code"]) == (None, "too_many_clients")
+        reply = h.ask(waiting[-1], {"type": "estop"})
+        assert reply["ok"] is True
+        assert h.server.counters()["estop_slots_in_use"] == ESTOP_SLOTS - 1
+        for sock in [first, beyond, *waiting]:
+            sock.close()
