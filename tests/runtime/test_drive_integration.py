@@ -177,6 +177,61 @@ def test_silenced_board_faults_and_all_wheels_go_to_zero(rig: Rig) -> None:
         feeder.close()
 
 
+def test_silent_board_detected_by_the_windowed_supervision_in_real_time(
+    robot_config: RobotConfig,
+) -> None:
+    """Issue 14: a silent board within (3 + miss_budget) feedback periods on an exact clock
+    (tests/runtime/test_loop_faults.py); here in real time, threads and the virtual bus, on a
+    machine others load too: well before the absolute limit (0.2 s), named by the windowed
+    rule, and every wheel at rest soon after (the simulator's truth)."""
+    cfg = tolerant(robot_config, f"drive-it-{next(_channels)}")
+    sim = SimRunner.open(
+        SimulatedRobot(cfg),
+        interface="virtual",
+        channel=cfg.can.channel,
+        receive_own_messages=False,
+    )
+    sim.start()
+    entered: list[float] = []
+
+    def watch(now_s: float, result: object, snap: object) -> None:
+        del snap
+        if not entered and result.state.state is DriveState.FAULT:  # type: ignore[attr-defined]
+            entered.append(now_s)
+
+    loop = DriveLoop(cfg, CanDriveHardware.open(cfg), observers=(watch,), realtime=False)
+    loop.start()
+    feeder = Feeder(loop)
+    try:
+        loop.request(Request.ARM)
+        assert wait_for(lambda: loop.state is DriveState.ACTIVE, 2.0), loop.health().reason
+        feeder.twist = Twist(0.4, 0.0, 0.0)
+        time.sleep(1.0)
+        with sim.locked() as robot:
+            robot.inject(SilenceFrames(Wheel.FRONT_RIGHT, "all"))
+            silenced = robot.fault_log[-1].time_s
+        assert wait_for(lambda: entered, 1.0)
+        rest = wait_for(
+            lambda: max(abs(w.speed_radps) for w in sim.truth().wheels) < 0.1 and time.monotonic(),
+            2.0,
+        )
+        detected = entered[0] - silenced
+        print(f"silent board: FAULT after {detected:.3f} s, at rest after {rest - silenced:.3f} s")
+        cause = loop.cause
+        assert cause is not None
+        assert (cause.source, cause.rule, cause.message) == (
+            "front_right",
+            "deadline missed",
+            "WheelFeedback",
+        ), cause
+        assert detected < 0.1
+        assert rest - silenced < 0.3
+    finally:
+        feeder.close()
+        loop.stop()
+        sim.stop()
+
+
 def test_estop_stops_at_once_and_latches(rig: Rig) -> None:
     rig.arm()
     feeder = Feeder(rig.loop)
