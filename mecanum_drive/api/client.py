@@ -17,7 +17,10 @@ arrive meanwhile are buffered for :meth:`DriveClient.poll` (at most :data:`EVENT
 ones are dropped and counted).  :attr:`DriveClient.latest` keeps the newest event of each
 topic, for a UI that only wants the current state.  :meth:`DriveClient.fileno` lets a UI wait
 on the socket in its own ``select`` loop.  Every failure is a :class:`DriveClientError` with the
-server's error ``code`` and ``field`` (or ``timeout`` / ``connection``).
+server's error ``code`` and ``field`` (or ``timeout`` / ``connection``); ``busy`` from
+:meth:`DriveClient.set_twist` means another client owns the drive (docs/api.md,
+"Arbitration"); :meth:`DriveClient.estop` works even from a connection beyond the daemon's
+``daemon.max_clients``.
 
 Light on purpose: standard library only (no numpy, python-can or filterpy on this import path).
 """
