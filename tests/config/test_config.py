@@ -162,3 +162,41 @@ def test_yaml_syntax_error_and_duplicate_keys(tmp_path: Path) -> None:
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "nope.yaml")
+
+
+def test_supervision_defaults_derive_from_the_firmware_periods(raw: dict[str, Any]) -> None:
+    """Issue 14: supervision.* periods default to firmware.*_period_s; a key left out of a
+    stream keeps that stream's own default (the status has its own)."""
+    raw["firmware"]["feedback_period_s"] = 0.005
+    raw["supervision"] = {"status": {"tolerance": 0.4}}
+    cfg = parse_config(raw, "test.yaml")
+    from mecanum_drive.command.supervision import StreamKind, Supervisor
+
+    sup = Supervisor.from_config(cfg)
+    assert sup.rule((StreamKind.FEEDBACK, Wheel.FRONT_LEFT)).period_s == 0.005
+    status = sup.rule((StreamKind.STATUS, Wheel.FRONT_LEFT))
+    assert (status.period_s, status.tolerance, status.miss_budget, status.window_frames) == (
+        0.1,
+        0.4,
+        1,
+        8,
+    )
+
+
+def test_supervision_cross_field_rules_name_the_keys(raw: dict[str, Any]) -> None:
+    raw["supervision"] = {
+        "feedback": {"miss_budget": 30},  # (1 + 0.5 + 30) x 10 ms > 0.2 s: never first
+        "status": {"window_frames": 4, "max_window_errors": 4},
+        "imu": {"period_s": 0.02},  # no IMU on the bus
+        "transmit_window_s": 0.015,  # under two control periods
+    }
+    issues = issues_of(raw)
+    assert issues == [
+        "supervision.status.max_window_errors: got 4, expected fewer than window_frames (4)",
+        "supervision.feedback.miss_budget: got 30: a silent board is declared after (1 + "
+        "tolerance + miss_budget) periods = 0.315 s, expected less than "
+        "health.feedback_timeout_s (0.2), the absolute limit behind it",
+        "supervision.imu.period_s: got 0.02 with firmware.imu_period_s null; expected null "
+        "unless an IMU is on the bus",
+        "supervision.transmit_window_s: got 0.015, expected at least two control periods (0.02 s)",
+    ]
