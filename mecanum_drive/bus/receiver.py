@@ -41,8 +41,9 @@ from mecanum_drive.throttle import ThrottledLogger
 
 #: The messages the receiver uses, the kernel id filters' list (``Codec.receive_filters``).
 RECEIVED_MESSAGES = (WheelFeedback, WheelStatus, ImuYawRate)
-#: Supervised frames handed over with each snapshot (about 2 s of four boards at 100 Hz).
-ARRIVAL_WINDOW = 1024
+#: Supervised frames handed over with each snapshot (0.58 s of four boards at 100 Hz, their
+#: status and an IMU: a control loop that did not take them for longer has stalled, a FAULT).
+ARRIVAL_WINDOW = 256
 #: SocketCAN error-frame class bits in the arbitration id (linux/can/error.h).
 CAN_ERR_TX_TIMEOUT = 0x1
 CAN_ERR_LOSTARB = 0x2

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import enum
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from mecanum_drive.command import reasons
@@ -205,6 +205,10 @@ class StreamSupervisor:
         self._ok_run = 0
         self._frames = 0
         self._window: deque[_ErrorKind | None] = deque(maxlen=rule.window_frames)
+        self._window_errors = 0
+        #: The last verdict, and whether anything it says may have changed since.
+        self._verdict = StreamVerdict(StreamState.NODATA)
+        self._changed = True
         #: Frames since the last good one that did not count as arrived, by what was wrong.
         self._refused_since_good: dict[str, int] = {}
         self._repeats_since_good = 0
@@ -233,6 +237,7 @@ class StreamSupervisor:
             not explain, for :meth:`resolve`).
         """
         self._frames += 1
+        self._changed = True
         if arrival.error is not None or arrival.counter is None:
             kind = arrival.error or "refused"
             self._refused_since_good[kind] = self._refused_since_good.get(kind, 0) + 1
@@ -281,11 +286,18 @@ class StreamSupervisor:
             if self._problem.rule in (reasons.COUNTER_JUMPS, reasons.FRAMES_CORRUPT):
                 # A window rule tripped: a fresh window, the stream proves itself again.
                 self._window.clear()
+                self._window_errors = 0
             self._state = StreamState.INIT
             self._problem = None
             self._ok_run = 0
-        self._window.append(error)
-        errors = sum(1 for e in self._window if e is not None)
+        window = self._window
+        if len(window) == window.maxlen and window[0] is not None:
+            self._window_errors -= 1  # about to fall out of the window
+        window.append(error)
+        self._changed = True
+        if error is not None:
+            self._window_errors += 1
+        errors = self._window_errors
         if error is not None:
             self._ok_run = 0
             if errors > self.rule.max_window_errors:
@@ -321,12 +333,30 @@ class StreamSupervisor:
         return Reason(self.source, reasons.COUNTER_JUMPS, self.kind.value, detail)
 
     def _invalid(self, problem: Reason) -> None:
+        self._changed = True
         if self._state is not StreamState.INVALID:
             self._problem = problem
             if self._tripped is None:
                 self._tripped = problem
         self._state = StreamState.INVALID
         self._ok_run = 0
+
+    @property
+    def needs_judging(self) -> bool:
+        """Whether :meth:`judge` may say something new without being overdue (frames came,
+        a verdict changed, deadlines were being missed)."""
+        return self._changed or self._tripped is not None or self._missed != 0
+
+    def overdue(self, reference_s: float | None) -> bool:
+        """Whether the bus time ``reference_s`` is past this stream's first deadline (only
+        then does :meth:`judge` need the witnesses)."""
+        last = self._last_good_s
+        rule = self.rule
+        return (
+            reference_s is not None
+            and last is not None
+            and reference_s - last > (1.0 + rule.tolerance) * rule.period_s
+        )
 
     def judge(self, reference_s: float | None, witness_s: float | None = None) -> StreamVerdict:
         """Judge the deadline at the bus time ``reference_s`` (None: no reference yet).
@@ -337,6 +367,7 @@ class StreamSupervisor:
         """
         rule = self.rule
         last = self._last_good_s
+        missed = 0
         if reference_s is not None and last is not None and reference_s > last:
             silent_s = reference_s - last
             if witness_s is not None:
@@ -344,9 +375,14 @@ class StreamSupervisor:
             late_s = silent_s - rule.tolerance * rule.period_s
             # Deadlines fall at last + (k + tolerance) periods, k = 1, 2, ...
             missed = int(late_s // rule.period_s) if late_s > rule.period_s else 0
-            self._missed = missed
             if missed > rule.miss_budget:
                 self._invalid(self._deadline_reason(missed, reference_s - last))
+        if missed != self._missed:
+            self._missed = missed
+            self._changed = True
+        if not self._changed and self._tripped is None:
+            return self._verdict  # (a frozen value: nothing it says has changed)
+        self._changed = False
         state, problem = self._state, self._problem
         if self._tripped is not None and state is not StreamState.INVALID:
             state, problem = StreamState.INVALID, self._tripped
@@ -358,8 +394,12 @@ class StreamSupervisor:
                 self.kind.value,
                 f"INIT: {self._ok_run} of {MIN_OK_FRAMES} frames in sequence",
             )
-        errors = sum(1 for e in self._window if e is not None)
-        return StreamVerdict(state, self._missed, errors, self._frames, problem)
+        self._verdict = StreamVerdict(
+            state, self._missed, self._window_errors, self._frames, problem
+        )
+        if state is not self._state:  # a trip already over: the next verdict is the state's
+            self._changed = True
+        return self._verdict
 
     def _deadline_reason(self, missed: int, silent_s: float) -> Reason:
         rule = self.rule
@@ -441,10 +481,16 @@ class Supervisor:
         """
         return self._streams[key].rule
 
-    def observe(self, arrivals: Iterable[Arrival]) -> None:
-        """Take the arrivals not seen yet (by ``seq``), then judge every stream."""
+    def observe(self, arrivals: Sequence[Arrival]) -> None:
+        """Take the arrivals not seen yet (by ``seq``, ascending), then judge every stream."""
         reference = self._reference_s
         streams = self._streams
+        # Only the tail is new: the handover is a window of the most recent ones.
+        fresh = arrivals[-1].seq - self._last_seq if arrivals else 0
+        if fresh <= 0:
+            arrivals = ()
+        elif fresh < len(arrivals):
+            arrivals = arrivals[len(arrivals) - fresh :]
         for arrival in arrivals:
             if arrival.seq <= self._last_seq:
                 continue
@@ -464,9 +510,11 @@ class Supervisor:
         self._reference_s = reference
         for key, stream in streams.items():
             self._resolve(key, stream, reference)
-        self._verdicts = {
-            key: s.judge(reference, self._witness_s(key)) for key, s in streams.items()
-        }
+        verdicts = self._verdicts
+        for key, stream in streams.items():
+            overdue = stream.overdue(reference)
+            if overdue or stream.needs_judging:
+                verdicts[key] = stream.judge(reference, self._witness_s(key) if overdue else None)
 
     def _progress_s(self, key: StreamKey, mark: Mapping[StreamKey, float]) -> float | None:
         """How far ``key``'s peers' counters advanced since ``mark`` (the :data:`WITNESSES`-th
@@ -513,7 +561,7 @@ class Supervisor:
         return self._verdicts.get((kind, wheel))
 
     def verdicts(self) -> Mapping[StreamKey, StreamVerdict]:
-        """Every stream's latest verdict."""
+        """Every stream's latest verdict (a copy)."""
         return dict(self._verdicts)
 
     def problem(self, kind: StreamKind, wheel: Wheel | None) -> Reason | None:
