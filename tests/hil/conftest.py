@@ -248,4 +248,22 @@ def pytest_runtest_makereport(
                     "\n".join(lines) or "(empty)",
                 )
             )
+        _show_now(item.config, report)
     return report
+
+
+def _show_now(config: pytest.Config, report: pytest.TestReport) -> None:
+    """Print a failure as it happens, not only in the summary at the end: in the VM, a run
+    killed at its time limit (tools/hil, exit 13) never reaches the summary, and the failures
+    before the kill are what explains it."""
+    terminal = config.pluginmanager.get_plugin("terminalreporter")
+    if terminal is None:
+        return
+    terminal.write_line("")
+    terminal.write_sep(
+        "!", f"{report.nodeid} failed ({report.when}); details now, summary at the end"
+    )
+    terminal.write_line(report.longreprtext)
+    for title, text in report.sections:
+        terminal.write_sep("-", title)
+        terminal.write_line(text)
