@@ -48,10 +48,11 @@ from drive_rig import (
     wrap,
     write_guest_config,
 )
-from hil_process import LoggedProcess
+from hil_process import LoggedProcess, stop_process
 
 from firmware_proto.crc import frame_crc
 from mecanum_drive.api.client import DriveClientError
+from mecanum_drive.config import load_config
 from tests.helpers import wait_for
 
 pytestmark = pytest.mark.vcan
@@ -65,6 +66,8 @@ SILENCE_S = 12.0
 STARTUP_FAULT = StartupScenario("front_left", "over_temperature", 1.0)
 #: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).
 SIM_TICK_HZ = 100
+#: SIGTERM, then SIGKILL after this long, for the rig's children at its teardown, s.
+CHILD_STOP_GRACE_S = 10.0
 #: The monitor's listening time, s.
 MONITOR_LISTEN_S = 5.0
 #: A wheel faster than this is turning (0.2 m/s is 2.6 rad/s on the wheel), rad/s.
@@ -93,6 +96,7 @@ def rig(
     """The simulator and the daemon on vcan, started side by side (their imports overlap), and
     a client connected to the daemon; the boards' firmware is ``board_implementation``'s
     (``python``: ``mecanum-drive sim``; ``c``: ``board_host``, built by ``c_board_host``)."""
+    _expect_quiet_bus(vcan_channel)
     directory = tmp_path_factory.mktemp(f"drive-{board_implementation}")
     config = write_guest_config(directory / "guest.yaml")
     scenario = STARTUP_FAULT.write(directory / "startup.yaml")
@@ -118,8 +122,13 @@ def rig(
         ),
     )
     sim = start_module_process(sim_args, module=sim_module, label="sim")
+    # MECANUM_HIL_RECORD=1 (with --basetemp under .hil/run, which the VM writes back): the
+    # daemon records the bus, for a failure that the test's own output does not explain.
+    record = (
+        ["--record", str(directory / "bus.log")] if os.environ.get("MECANUM_HIL_RECORD") else []
+    )
     daemon = start_module_process(
-        ["--log-level", "info", "run", *bus, "--socket", socket_path], label="daemon"
+        ["--log-level", "info", "run", *bus, "--socket", socket_path, *record], label="daemon"
     )
     rig = Rig(
         sim=sim,
@@ -139,7 +148,26 @@ def rig(
         yield rig
     finally:
         rig.close()
+        # This rig's children go with it, not at the end of the module: the module runs once
+        # per board implementation, and a simulator left running would talk on the same ids as
+        # the next implementation's boards (two WheelStatus streams per board: every scenario
+        # of the second implementation then fails on the first one's frames).
+        for child in (rig.monitor, rig.daemon, rig.sim):
+            if child is not None:
+                stop_process(child, CHILD_STOP_GRACE_S)
         shutil.rmtree(socket_dir, ignore_errors=True)
+
+
+def _expect_quiet_bus(channel: str, listen_s: float = 1.0) -> None:
+    """Fail unless nothing is sent on ``channel`` for ``listen_s``: a rig needs the bus to
+    itself (a child of an earlier module or implementation still running would answer for its
+    boards)."""
+    with can.Bus(interface="socketcan", channel=channel) as bus:
+        frame = bus.recv(listen_s)
+    assert frame is None, (
+        f"{channel} is not quiet before the rig starts: {frame} (a simulator or daemon of an "
+        "earlier module still running?)"
+    )
 
 
 @pytest.fixture(autouse=True)
@@ -390,21 +418,36 @@ def test_corrupted_frames_are_counted_and_ignored(
     """While the robot drives, this process puts corrupted frames on the bus: feedback with a
     bad CRC and a too-short status (to the daemon), commands with a bad CRC (to a board).  The
     daemon counts each in ``link.decode_errors`` by kind, the board in its ``RejectedFrames``;
-    nothing else happens: the drive stays ACTIVE and the wheels keep turning."""
+    within the supervision's error budget nothing else happens: the drive stays ACTIVE and the
+    wheels keep turning.
+
+    A refused frame is a sequence error of its stream (docs/control.md, "Supervision"): more
+    than ``max_window_errors`` among a stream's last ``window_frames`` arrivals is a FAULT (a
+    CRC storm, which the campaign covers).  So each corrupted frame of a stream here follows
+    the previous one by a whole window of that stream's frames: at most one per window.
+    """
     bus = open_bus()
+    supervision = load_config(rig.config_path).supervision
+    firmware = load_config(rig.config_path).firmware
+    feedback_window_s = supervision.feedback.window_frames * firmware.feedback_period_s
+    status_window_s = supervision.status.window_frames * firmware.status_period_s
     rig.activate()
     rig.drive(0.15, 0.0, 0.0, 1.0)
     before = rig.health()
     rejected_before = {b["wheel"]: b["rejected_frames"] for b in before["boards"]}
-    for k in range(5):
-        bus.send(_feedback_with_bad_crc(1, k))
-        rig.drive(0.15, 0.0, 0.0, 0.1)
-    for _ in range(3):
-        bus.send(_status_too_short(2))
-        rig.drive(0.15, 0.0, 0.0, 0.1)
-    for _ in range(2):  # apart, so never three in a row (that would latch the board)
-        bus.send(_command_with_bad_crc(0))
-        rig.drive(0.15, 0.0, 0.0, 0.3)
+    # Each stream's corrupted frames one window apart, interleaved (five feedback of board 1,
+    # three statuses of board 2), and two bad commands apart (never three in a row, which
+    # latches the board).
+    schedule = sorted(
+        [(k * feedback_window_s, _feedback_with_bad_crc(1, k)) for k in range(5)]
+        + [(k * status_window_s, _status_too_short(2)) for k in range(3)]
+        + [(0.5 + k * 0.5, _command_with_bad_crc(0)) for k in range(2)],
+        key=lambda item: item[0],
+    )
+    t_start = time.monotonic()
+    for at_s, frame in schedule:
+        rig.drive(0.15, 0.0, 0.0, max(0.0, t_start + at_s - time.monotonic()))
+        bus.send(frame)
     rig.drive(0.15, 0.0, 0.0, 1.0)
     moving = rig.truth_after(time.monotonic())
     last: dict[str, Any] = {}
