@@ -73,6 +73,28 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
         "arming_timeout_s": 20.0,
         "receiver_timeout_s": 5.0,
     },
+    # The windowed supervision the same way (default: a frame due 1.5 periods after the last,
+    # 2 more missed, 2 sequence errors in a window; docs/control.md): in the guest the
+    # simulator falls 0.1-3 s behind and then sends only each board's newest frame, so its
+    # counters jump and its frames come in bursts.  Here a stream is late only after about 5 s
+    # (feedback: (1.9 + 100) x 0.05 s) or 7.4 s (status: (1.9 + 35) x 0.2 s), inside the
+    # staleness limits below; counter steps up to 14 pass; half a window of errors is
+    # tolerated.  The default supervision is measured on the host (tools/campaign in
+    # process, tests/command) and its bus errors on vcan (test_bus_faults.py).
+    "supervision": {
+        "feedback": {
+            "tolerance": 0.9,
+            "miss_budget": 100,
+            "max_counter_delta": 14,
+            "max_window_errors": 8,
+        },
+        "status": {
+            "tolerance": 0.9,
+            "miss_budget": 35,
+            "max_counter_delta": 14,
+            "max_window_errors": 4,
+        },
+    },
     # A wheel whose feedback stalls must be integrated across the gap, not re-synchronised with
     # the motion in it lost (default 0.5 s; 10 s is the schema's maximum); and a burst of late
     # samples must not look like a reboot (default 60 rad/s; the simulated motors cannot exceed
@@ -88,12 +110,21 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
 
 def write_guest_config(path: Path) -> Path:
     """Write config/robot.yaml with :data:`GUEST_OVERRIDES` to ``path``; validate it here."""
-    data = yaml.safe_load(DEFAULT_CONFIG.read_text(encoding="utf-8"))
-    for section, values in GUEST_OVERRIDES.items():
-        data[section] = {**data[section], **copy.deepcopy(dict(values))}
+    data = _merged(yaml.safe_load(DEFAULT_CONFIG.read_text(encoding="utf-8")), GUEST_OVERRIDES)
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     load_config(path)  # a bad override fails here, in milliseconds, not in two children
     return path
+
+
+def _merged(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overrides`` laid over it, nested mappings key by key."""
+    merged = dict(copy.deepcopy(base))
+    for key, value in overrides.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = _merged(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
 
 
 @dataclass(frozen=True, slots=True)
