@@ -231,8 +231,10 @@ class DriveLoop:
         """Run one cycle at ``now_s`` (the loop thread calls this; tests may call it directly)."""
         dt = self._period_s if self._last_now_s is None else now_s - self._last_now_s
         self._last_now_s = now_s
-        snap = self._hw.snapshot()
         try:
+            # Inside the guard: an exception from the port must fault the drive, not end the
+            # loop thread (which left the health ACTIVE and the wheels to the boards' watchdog).
+            snap = self._hw.snapshot()
             with self._lock:
                 self._supervisor.observe(snap.arrivals)
                 stats = snap.stats

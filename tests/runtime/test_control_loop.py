@@ -189,6 +189,36 @@ def test_exception_in_cycle_faults_and_commands_zero(robot_config: RobotConfig) 
     del broken
 
 
+def test_exception_from_the_port_snapshot_faults_and_commands_zero(
+    robot_config: RobotConfig,
+) -> None:
+    """Found by tools/campaign ("control cycle exception"): the snapshot was taken outside the
+    cycle's guard, so an exception from the port escaped ``run_cycle`` and ended the loop
+    thread; the health kept saying ACTIVE and only the boards' watchdogs stopped the wheels."""
+    hw = FakeHardware(robot_config)
+    loop = DriveLoop(robot_config, hw, clock=lambda: hw.now, realtime=False)
+    loop.request(Request.ARM)
+    for i in range(10):
+        hw.now = i * 0.01
+        loop.run_cycle(hw.now)
+    assert loop.state is not DriveState.FAULT
+    snapshot = hw.snapshot
+
+    def broken() -> RxSnapshot:
+        raise RuntimeError("port broke")
+
+    hw.snapshot = broken  # type: ignore[method-assign]
+    hw.sent.clear()
+    hw.now = 0.1
+    assert loop.run_cycle(0.1) is None
+    hw.snapshot = snapshot  # type: ignore[method-assign]
+    assert loop.state is DriveState.FAULT
+    assert loop.health().reason.startswith(
+        "host: control cycle failed (control cycle: RuntimeError: port broke"
+    )
+    assert [c.velocity_radps for c in commands(hw.sent)] == [0.0] * 4
+
+
 def test_stop_sends_zero_then_disarm_then_closes(robot_config: RobotConfig) -> None:
     hw = FakeHardware(robot_config)
     loop = DriveLoop(robot_config, hw, clock=lambda: hw.now, sleep=lambda _s: None, realtime=False)
