@@ -14,6 +14,7 @@
 #
 # `modes` (default both): `in_process` only where the fault needs this process's hands on the
 # drive's threads or its bus port; `processes` only where it needs the daemon as a process.
+# `interfaces` (processes only): the python-can interfaces where the fault can be made.
 # `hil: true` marks the scenarios tests/hil/test_campaign_vcan.py runs in the VM.
 # `wheel: random` draws a wheel from `seed` (overridden by `tools/campaign --seed`).
 name: fault-campaign
@@ -140,6 +141,9 @@ scenarios:
     expect: {state: DISABLED, reason: '^arm refused: \w+: firmware mismatch \(WheelStatus: protocol major 2'}
     bound: [none]
   - name: bus-off
+    # With processes, socketcan only: its error filter delivers error frames whatever the id
+    # filters; other interfaces filter them by id (udp_multicast drops the restart frame).
+    interfaces: [socketcan]
     fault: {bus_frame: {frame: bus_off}}
     expect: {state: FAULT, reason: '^bus: bus-off \(CAN error frame: '}
     detect: [loop]
