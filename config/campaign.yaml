@@ -151,7 +151,7 @@ scenarios:
     hil: true
   - name: daemon SIGSTOP / SIGCONT
     modes: [processes]
-    fault: {signal: {signal: SIGSTOP, cont_after: {command_timeouts: 3}}}
+    fault: {signal: {signal: SIGSTOP, cont_after: {command_timeouts: 2}}}
     expect: {state: FAULT, reason: '^host: stalled \(control cycle: '}
     bound: [board_watchdog, stop_ramp]
     hil: true

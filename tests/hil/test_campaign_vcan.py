@@ -1,0 +1,95 @@
+"""The fault campaign on vcan (issue 14, Deliver 3; docs/campaign.md): ``tools/campaign``'s
+processes mode, ``mecanum-drive sim`` and ``mecanum-drive run`` as separate processes on the
+kernel's bus, the scenarios of config/campaign.yaml marked ``hil: true``.
+
+Cost decides which: each child spends 30-60 s importing in the emulated guest, so the two start
+once, and the scenarios run in sequence against them (each clears the faults and re-arms
+first), the daemon's SIGKILL last (it ends the daemon, whose restart would cost another start).
+Chosen are the ones that need separate processes or a kernel bus: a silent board (the
+supervision across processes, on the kernel's timestamps), a client killed mid-drive (a real
+process dying on the socket), an e-stop frame on the bus, bus-off (an error frame through
+SocketCAN's error filter), the daemon stopped and continued, the daemon killed.
+``tools/campaign --mode processes`` runs all the rest on demand.  Both children run with
+``drive_rig.GUEST_OVERRIDES`` (the bounds follow: they come from the configuration in use).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from drive_rig import REPO_ROOT, write_guest_config
+
+from tests.campaign import campaign_tool
+
+pytestmark = pytest.mark.vcan
+
+tool: Any = campaign_tool.load()
+CAMPAIGN = tool.load_campaign(tool.DEFAULT_SCENARIOS)
+HIL_SCENARIOS = [s for s in CAMPAIGN.scenarios if s.hil and "processes" in s.modes]
+#: The interpreter the children run with (as tests/hil/conftest.py's).
+PYTHON = (
+    str(REPO_ROOT / ".venv" / "bin" / "python")
+    if (REPO_ROOT / ".venv" / "bin" / "python").exists()
+    else sys.executable
+)
+#: The guest runs 10-30x slower than a host: the campaign's own waits (arming, reaching speed,
+#: watching) are this much longer; the bounds are not (they are the configuration's).
+GUEST_TIMEOUT_SCALE = 10.0
+#: The simulator's tick and truth rate in the guest (docs/hil.md: 1 kHz does not keep real time).
+SIM_TICK_HZ = 100.0
+TRUTH_RATE_HZ = 50.0
+
+
+@pytest.fixture(scope="module")
+def rows(vcan_channel: str, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Run the HIL scenarios once; their rows by name (and the children's log tails)."""
+    workdir = tmp_path_factory.mktemp("campaign")
+    config = write_guest_config(workdir / "robot.yaml")
+    target = tool.ProcessTarget(
+        config,
+        workdir,
+        interface="socketcan",
+        channel=vcan_channel,
+        sim_tick_hz=SIM_TICK_HZ,
+        truth_rate_hz=TRUTH_RATE_HZ,
+        seed=CAMPAIGN.seed,
+        startup_timeout_s=300.0,
+        python=PYTHON,
+    )
+    campaign = tool.Campaign(CAMPAIGN.name, CAMPAIGN.seed, CAMPAIGN.drive, tuple(HIL_SCENARIOS))
+    try:
+        results = tool.run_campaign(
+            target, campaign, timeout_scale=GUEST_TIMEOUT_SCALE, progress=print
+        )
+    finally:
+        target.close()
+    report = tool.table(results)
+    print(report)
+    logs = "\n".join(
+        f"--- {label} (last 30 lines)\n" + "\n".join(_tail(workdir / f"{label}.log", 30))
+        for label in ("sim", "daemon")
+    )
+    return {"rows": {r.scenario: r for r in results}, "report": report, "logs": logs}
+
+
+def _tail(path: Path, n: int) -> list[str]:
+    if not path.exists():
+        return ["(no log)"]
+    return path.read_text(encoding="utf-8", errors="replace").splitlines()[-n:]
+
+
+def test_campaign_vcan_has_the_scenarios_that_need_processes() -> None:
+    names = {s.name for s in HIL_SCENARIOS}
+    assert {"daemon SIGSTOP / SIGCONT", "daemon SIGKILL", "bus-off"} <= names
+    assert HIL_SCENARIOS[-1].name == "daemon SIGKILL"  # it ends the daemon: last
+
+
+@pytest.mark.parametrize("name", [s.name for s in HIL_SCENARIOS])
+def test_campaign_vcan_row_within_its_bound(rows: dict[str, Any], name: str) -> None:
+    row = rows["rows"].get(name)
+    assert row is not None, f"{name}: no row\n{rows['report']}"
+    problems = tool.check(row)
+    assert not problems, f"{name}: {problems}\n{rows['report']}\n{rows['logs']}"
