@@ -302,13 +302,20 @@ class DirectPort:
 
     def send(self, messages: Sequence[Message]) -> int:
         state = self.state()
+        sent = 0
         for message in messages:
             self.checker.command(message, state, at=self.frame_no)
-            arbitration_id, data = self.codec.encode(message)
+            try:  # as the CAN port: a message that cannot be encoded is dropped and counted
+                arbitration_id, data = self.codec.encode(message)
+            except ValueError as exc:
+                self.tx.send_errors += 1
+                self.tx.last_error = f"send: {exc}"
+                continue
             if self.robot is not None:
                 self.robot.receive(self.now, arbitration_id, data)
-        self.tx.frames_sent += len(messages)
-        return len(messages)
+            sent += 1
+        self.tx.frames_sent += sent
+        return sent
 
     def snapshot(self) -> RxSnapshot:
         return self.receiver.snapshot(self.now, self.tx)
@@ -448,11 +455,19 @@ def direct(
                 "oracle_mismatch", f"{msg}: expected {expected}, got {kind.value}", run.frames
             )
 
+    logged: set[str] = set()
+
     def found() -> None:
-        if args.found is not None and checker.total > len(run.found):
-            path = Path(args.found) / f"found-seed{args.seed}-frame{run.frames}.log"
-            write_found(path, list(tail))
-            run.found.append(str(path))
+        """The first violation of each kind: the frames the host received before it, as a
+        log (the last :data:`LOG_TAIL`)."""
+        new = set(checker.counts) - logged
+        if args.found is None or not new:
+            return
+        logged.update(new)
+        kinds = "+".join(sorted(new))
+        path = Path(args.found) / f"found-seed{args.seed}-frame{run.frames}-{kinds}.log"
+        write_found(path, list(tail))
+        run.found.append(str(path))
 
     while True:
         now = step * STEP_S
@@ -630,6 +645,8 @@ def bus(args: argparse.Namespace, cfg: RobotConfig, checker: Checker) -> Run:
     stop = threading.Event()
     session = replay_frames(args, cfg) if args.source != "random" else []
     client = Client(drive.loop, random.Random(args.seed + 1))
+    # The hostile frames on their way: the sniffer checks the drive's frames, not these.
+    hostile_pending: Counter[tuple[int, bytes]] = Counter()
 
     def drive_client() -> None:
         while not stop.wait(drive.loop.period_s):
@@ -640,10 +657,16 @@ def bus(args: argparse.Namespace, cfg: RobotConfig, checker: Checker) -> Run:
             msg = sniffer.recv(timeout=0.05)
             if msg is None or msg.is_error_frame:
                 continue
+            key = (msg.arbitration_id, bytes(msg.data))
+            with port.lock:
+                if hostile_pending[key]:  # one of ours, not the drive's
+                    hostile_pending[key] -= 1
+                    continue
             try:
                 decoded = codec.decode(msg.arbitration_id, bytes(msg.data))
             except Exception:
-                continue  # hostile frames
+                checker.violate("drive_frame_undecodable", f"{msg}")
+                continue
             with port.lock:
                 checker.command(decoded, DriveState.ACTIVE, on_wire=True)
 
@@ -679,6 +702,9 @@ def bus(args: argparse.Namespace, cfg: RobotConfig, checker: Checker) -> Run:
                 run.outcomes[oracle.outcome(msg)] += 1
             else:
                 run.outcomes["filtered"] += 1
+            if not msg.is_error_frame:
+                with port.lock:
+                    hostile_pending[(msg.arbitration_id, bytes(msg.data))] += 1
             try:
                 sender.send(msg)
             except can.CanError as exc:
