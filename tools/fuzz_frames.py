@@ -332,6 +332,7 @@ class Run:
     board_frames: int = 0
     outcomes: Counter[str] = field(default_factory=Counter)
     found: list[str] = field(default_factory=list)
+    client: Client | None = None
 
 
 def fuzz_config(channel: str = "fuzz") -> RobotConfig:
@@ -519,11 +520,8 @@ def direct(
     checker.counters("decode_errors", want_errors, got_errors)
     checker.counters("link", want_other, got_other)
     found()
-    _client_stats[id(run)] = client
+    run.client = client
     return run, drive
-
-
-_client_stats: dict[int, Client] = {}
 
 
 def _in_burst(step: int, burst_ms: int, cycle_ms: int) -> bool:
@@ -733,7 +731,7 @@ def bus(args: argparse.Namespace, cfg: RobotConfig, checker: Checker) -> Run:
     got_errors, got_other = seen_counters(snap)
     checker.counters("decode_errors", want_errors, got_errors)
     checker.counters("link", want_other, got_other)
-    _client_stats[id(run)] = client
+    run.client = client
     return run
 
 
@@ -768,7 +766,8 @@ def fuzz(args: argparse.Namespace, cfg: RobotConfig | None = None) -> dict[str, 
         else:
             run = bus(args, cfg, checker)
     wall_s = time.perf_counter() - start
-    client = _client_stats.pop(id(run))
+    client = run.client
+    assert client is not None
     return {
         "tool": "fuzz frames",
         "seed": args.seed,
