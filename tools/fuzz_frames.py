@@ -30,7 +30,8 @@ Harnesses (``--harness``):
 * ``bus`` (real time, threads): python-can's ``virtual`` bus with the boards' thread, the CAN
   port's reader thread with its id filters (applied by python-can in software on this bus,
   as the kernel does on SocketCAN) and the control loop's thread; the hostile frames are sent
-  on the bus, reach the boards too, and only those that pass the filters are counted.
+  on the bus, reach the boards too, and only those that pass the filters are counted; the
+  client clears the boards' faults before every arm (a hostile EStop latches them).
 
 The hostile frames come in bursts (``--burst-ms`` of them, then ``--quiet-ms`` without), so the
 drive faults, is re-armed by the client, drives, and faults again: commands in every state are
@@ -240,9 +241,12 @@ class Client:
     """The drive's user: arms it, re-arms after a fault, sends random twists (some invalid),
     now and then an e-stop; explicit time."""
 
-    def __init__(self, loop: DriveLoop, rng: random.Random) -> None:
+    def __init__(
+        self, loop: DriveLoop, rng: random.Random, *, clear_before_arm: bool = False
+    ) -> None:
         self.loop = loop
         self.rng = rng
+        self.clear_before_arm = clear_before_arm
         self._since: float | None = None
         self.active_cycles = 0
         self.cycles = 0
@@ -271,7 +275,7 @@ class Client:
         if self._since is None:
             self._since = now_s
         if now_s - self._since >= REARM_S:
-            if state in (DriveState.FAULT, DriveState.ESTOP):
+            if self.clear_before_arm or state in (DriveState.FAULT, DriveState.ESTOP):
                 loop.request(Request.CLEAR_FAULTS)
             loop.request(Request.ARM)
             self._since = now_s
@@ -336,8 +340,8 @@ class Run:
 
 
 def fuzz_config(channel: str = "fuzz") -> RobotConfig:
-    """The embedded default configuration on a virtual channel (the boards' command watchdog
-    at 0.3 s in the ``bus`` harness's loaded machine is not needed: direct time is exact)."""
+    """The embedded default configuration on a virtual channel (the ``bus`` harness gives each
+    run a channel of its own)."""
     cfg = load_config()
     return cfg.replace(can=CanConfig("virtual", channel, cfg.can.bitrate))
 
@@ -642,7 +646,9 @@ def bus(args: argparse.Namespace, cfg: RobotConfig, checker: Checker) -> Run:
     run = Run()
     stop = threading.Event()
     session = replay_frames(args, cfg) if args.source != "random" else []
-    client = Client(drive.loop, random.Random(args.seed + 1))
+    # The boards get the hostile frames too (a sealed EStop latches them, a BoardControl may
+    # disarm them): clear their faults before every arm, whatever the drive's state says.
+    client = Client(drive.loop, random.Random(args.seed + 1), clear_before_arm=True)
     # The hostile frames on their way: the sniffer checks the drive's frames, not these.
     hostile_pending: Counter[tuple[int, bytes]] = Counter()
 
