@@ -29,7 +29,7 @@ from firmware_proto.messages import Message, WheelStatus
 from mecanum_drive.bus.port import DriveHardware, LinkStats, RxSnapshot, board_views
 from mecanum_drive.command import reasons
 from mecanum_drive.command.controller import CycleResult, DriveController
-from mecanum_drive.command.drive_state import DriveState, Request
+from mecanum_drive.command.drive_state import DriveState, Request, StateOutput
 from mecanum_drive.command.host_monitor import HostMonitor, HostSample
 from mecanum_drive.command.reasons import Reason
 from mecanum_drive.command.supervision import StreamKind, StreamState, Supervisor
@@ -270,6 +270,8 @@ class DriveLoop:
             self._send(now_s, zero)
             return None
         self._send(now_s, result.messages)
+        if result.state.entered:
+            _log_transition(result.state)
         for observer in self._observers:
             try:
                 observer(now_s, result, snap)
@@ -374,3 +376,11 @@ def _link_warnings(stats: LinkStats) -> list[str]:
 def _rejected(status: WheelStatus) -> int | None:
     value = getattr(status, "rejected_frames", None)
     return int(value) if value is not None else None
+
+
+def _log_transition(out: StateOutput) -> None:
+    """One log line per drive state change, with its reason: the journal then says when and
+    why the drive faulted, without a client watching the health.  Only on a change, so at most
+    a few lines per fault, never one per cycle."""
+    level = logging.WARNING if out.state in (DriveState.FAULT, DriveState.ESTOP) else logging.INFO
+    log.log(level, "drive %s: %s", out.state.value, out.reason)

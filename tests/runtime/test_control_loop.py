@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import logging
 import time
 from collections.abc import Iterator, Sequence
 
@@ -111,6 +112,32 @@ def _tick(loop: DriveLoop, hw: FakeHardware, t: float, twist: Twist | None = Non
         loop.set_twist(twist)
     loop.run_cycle(t)
     return t
+
+
+def test_each_state_change_is_logged_once_with_its_reason(
+    robot_config: RobotConfig, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The journal says when and why the drive changed state (a FAULT or ESTOP as a warning),
+    once per change, not once per cycle."""
+    hw = FakeHardware(robot_config)
+    loop = DriveLoop(robot_config, hw, clock=lambda: hw.now, realtime=False)
+    caplog.set_level(logging.INFO, logger="mecanum_drive.runtime.loop")
+    loop.request(Request.ARM)
+    for i in range(50):
+        hw.now = i * 0.01
+        loop.run_cycle(hw.now)
+    loop.request(Request.ESTOP)
+    for i in range(50, 100):
+        hw.now = i * 0.01
+        loop.run_cycle(hw.now)
+    lines = [
+        (r.levelno, r.getMessage()) for r in caplog.records if r.getMessage().startswith("drive ")
+    ]
+    assert lines == [
+        (logging.INFO, "drive ARMING: arming"),
+        (logging.INFO, "drive ACTIVE: all boards armed"),
+        (logging.WARNING, "drive ESTOP: e-stop requested (latched until clear_faults)"),
+    ]
 
 
 def test_silent_board_faults_within_status_timeout_plus_two_cycles(
