@@ -15,7 +15,8 @@
 # `modes` (default both): `in_process` only where the fault needs this process's hands on the
 # drive's threads or its bus port; `processes` only where it needs the daemon as a process.
 # `interfaces` (processes only): the python-can interfaces where the fault can be made.
-# `hil: true` marks the scenarios tests/hil/test_campaign_vcan.py runs in the VM.
+# `hil: true` marks the scenarios tests/hil/test_campaign_vcan.py runs in the VM (their state and
+# reason; the emulated guest cannot keep the bounds' real time, so there they are shown, not checked).
 # `wheel: random` draws a wheel from `seed` (overridden by `tools/campaign --seed`).
 name: fault-campaign
 seed: 14
@@ -26,7 +27,7 @@ scenarios:
     expect: {state: FAULT, reason: '^front_left: deadline missed \(WheelFeedback: '}
     detect: [feedback_deadline]
     bound: [feedback_deadline, stop_ramp]
-    hil: true
+    hil: false  # timing only in the VM: a guest too slow for its bound (docs/campaign.md)
   - name: front_right silent
     fault: {sim: {fault: silence, wheel: front_right, frames: all, duration_s: {feedback_periods: 40}}}
     expect: {state: FAULT, reason: '^front_right: deadline missed \(WheelFeedback: '}
@@ -105,7 +106,7 @@ scenarios:
     fault: {client_killed: {}}
     expect: {state: ACTIVE, reason: '^all boards armed$'}
     bound: [loop, limiter_stop]
-    hil: true
+    hil: false  # timing only in the VM: a guest too slow for its bound (docs/campaign.md)
   - name: e-stop via API
     fault: {api_estop: {}}
     expect: {state: ESTOP, reason: '^e-?stop'}

@@ -220,14 +220,15 @@ def test_in_process_campaign_every_row_within_its_bound(
 
 @pytest.mark.integration
 @pytest.mark.slow
-@pytest.mark.skipif(
-    importlib.util.find_spec("msgpack") is None,
-    reason="python-can's udp_multicast interface needs msgpack",
-)
 def test_processes_campaign_on_udp_multicast(campaign: Any, tmp_path: Path) -> None:
     """The processes mode (``mecanum-drive run`` + ``mecanum-drive sim``) where no vcan exists:
-    python-can's udp_multicast on loopback, a group of this test's own."""
+    python-can's udp_multicast on loopback, a group of this test's own (msgpack, which
+    udp_multicast needs, is in the ``test`` extra; without it this fails, never skips)."""
     import os
+
+    assert importlib.util.find_spec("msgpack") is not None, (
+        "python-can's udp_multicast needs msgpack: pip install -e '.[test]'"
+    )
 
     group = f"239.74.{os.getpid() % 200 + 10}.{os.getppid() % 200 + 10}"
     wanted = (
