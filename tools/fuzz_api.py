@@ -45,7 +45,7 @@ from mecanum_drive.api.protocol import MAX_MESSAGE_BYTES, MAX_REQUEST_BYTES
 from mecanum_drive.command.drive_state import DriveState
 from mecanum_drive.config import RobotConfig, load_config
 from mecanum_drive.daemon.app import Daemon, DaemonSettings
-from tools.fuzz_checks import Checker, ThreadWatch, print_table
+from tools.fuzz_checks import Checker, ThreadWatch, finish, print_table, resolve_seed
 
 OK = "ok"
 #: Any refusal but ``internal`` (a mutated or random packet).
@@ -427,19 +427,13 @@ def report(doc: dict[str, Any], json_path: Path | None) -> int:
     print_table("fuzz api", rows)
     for v in doc["violations"]["first"][:10]:
         print(f"  violation {v['kind']} at message {v['at']}: {v['detail']}")
-    if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-        print(f"wrote {json_path}")
-    return 1 if doc["violations"]["total"] else 0
+    return finish(doc, json_path)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``tools/fuzz api``."""
     args = parser().parse_args(argv)
-    if args.seed is None:
-        args.seed = time.time_ns() % (1 << 31)
-    print(f"fuzz api: seed {args.seed}", flush=True)
+    args.seed = resolve_seed(args.seed, "fuzz api")
     return report(fuzz(args), args.json)
 
 

@@ -16,11 +16,14 @@ checker bad commands and wrong counters to see it fail (tests/fuzz/).
 
 from __future__ import annotations
 
+import json
 import math
 import threading
+import time
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -143,3 +146,20 @@ def print_table(title: str, rows: Iterable[tuple[str, object]]) -> None:
     print(title)
     for key, value in rows:
         print(f"  {key:<{width}}  {value}")
+
+
+def finish(doc: dict[str, Any], json_path: Path | None) -> int:
+    """Write ``doc`` as JSON to ``json_path`` (if given); the exit status: 1 with violations."""
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        print(f"wrote {json_path}")
+    return 1 if doc["violations"]["total"] else 0
+
+
+def resolve_seed(seed: int | None, tool: str) -> int:
+    """``seed``, or one drawn from the clock; printed either way (a run is replayed by it)."""
+    if seed is None:
+        seed = time.time_ns() % (1 << 31)
+    print(f"{tool}: seed {seed}", flush=True)
+    return seed

@@ -42,7 +42,6 @@ checked.  Every violation's recent frames (received by the host) are written as 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import random
 import sys
@@ -79,7 +78,7 @@ from mecanum_drive.runtime.loop import DriveLoop
 from mecanum_drive.sim.firmware import Frame
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
-from tools.fuzz_checks import Checker, ThreadWatch, print_table
+from tools.fuzz_checks import Checker, ThreadWatch, finish, print_table, resolve_seed
 
 NODES_DBC = Path(__file__).resolve().parent.parent / "firmware_proto" / "mecanum_nodes.dbc"
 STEP_S = 0.001
@@ -817,19 +816,13 @@ def report(doc: dict[str, Any], json_path: Path | None) -> int:
             f"  found case: {path} (replay: tools/fuzz frames --source replay --log {path} "
             "--mutate-p 0)"
         )
-    if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-        print(f"wrote {json_path}")
-    return 1 if doc["violations"]["total"] else 0
+    return finish(doc, json_path)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``tools/fuzz frames``."""
     args = parser().parse_args(argv)
-    if args.seed is None:
-        args.seed = time.time_ns() % (1 << 31)
-    print(f"fuzz frames: seed {args.seed}", flush=True)
+    args.seed = resolve_seed(args.seed, "fuzz frames")
     return report(fuzz(args), args.json)
 
 
