@@ -28,6 +28,9 @@ class FeedbackSample:
     :param bus_stamp_s: the bus's own receive time of the frame on the same clock (SocketCAN:
         the kernel's stamp), or None when the bus gave no plausible one.  The time the sample
         was taken, as closely as the host knows it: see :attr:`sample_s`.
+    :param board_time_s: the board's own clock when it took the sample, seconds, unwrapped per
+        board by the receiver (one time base per board, not the host's), or None when the frame
+        carries none.  Differences of two samples of one board are the measurement interval.
     """
 
     position_counts: int
@@ -36,6 +39,7 @@ class FeedbackSample:
     counter: int
     stamp_s: float
     bus_stamp_s: float | None = None
+    board_time_s: float | None = None
 
     @property
     def sample_s(self) -> float:
