@@ -1,23 +1,52 @@
 #!/usr/bin/env python3
-"""Benchmark of the control loop (not a test): timing and CPU per cycle at 100, 500, 1000 Hz.
+"""Benchmark of the control loop (not a test): timing and CPU per cycle, each loop measured
+against the deadlines it asked for.
 
-For each rate, in the same run and against the same simulated firmware on python-can's virtual
-bus (four WheelCommand frames out and four WheelFeedback frames in per cycle):
+For each loop rate and feedback period, in the same run, on the same bus, against the same
+simulated boards (four WheelCommand frames out and four WheelFeedback frames in per feedback
+period):
 
-* **ours**: :class:`mecanum_drive.runtime.loop.DriveLoop` (absolute deadlines, the full cycle:
-  board views, state machine, watchdog, limiter, inverse kinematics, desaturation, codec, send),
-  armed and driving a changing twist; receiving on its own thread.
-* **naive**: a loop that sleeps one period and sends four zero-speed WheelCommand frames packed
-  by hand with ``struct`` (plus the CRC, so the boards accept them; no state machine, no
-  limiter, no kinematics), as a quick script would.
+* **ours**: the drive as the daemon runs it: :func:`mecanum_drive.runtime.drive.wire_drive`
+  (the control loop with the odometry feed as its observer, the CAN port's receive thread), the
+  daemon's GIL switch interval (``SWITCH_INTERVAL_S``) and the configured real-time options
+  (``control.realtime_priority``, ``lock_memory``, ``gc_freeze``; ``--realtime-priority N``
+  sets the first), armed and driving a changing twist.
+* **naive**: a loop that sleeps one period and sends four WheelCommand frames packed by hand with
+  ``struct`` and the CRC (no state machine, no limiter, no kinematics, no odometry), and a
+  thread that reads the feedback, as a quick script would.
+* **raw** (SocketCAN only): the naive loop's work on a raw ``AF_CAN`` socket with ``struct``, on
+  absolute deadlines, draining the socket without blocking each cycle: what the kernel path costs
+  without python-can.
 
-Reported: achieved rate, wake-up lateness against the ideal schedule (p50/p99/p99.9/max), missed
-cycles per 10,000 (cycles the ideal schedule had that the loop did not run), and CPU time per
-cycle (the loop thread, plus for ours the receive thread).  Compare ratios within one run only:
-the machine is shared and noisy.
+The boards run in a child process (``python -m mecanum_drive sim``) by default, so they do not
+take this process's CPU or its GIL (real boards are not in the host): on python-can's
+``udp_multicast`` interface on loopback, a group of this run's own, or on ``--interface
+socketcan --channel vcan0``.  ``--boards thread`` runs them in this process on python-can's
+``virtual`` bus, as the benchmark did before (for comparison only).
 
-Usage: ``python tools/bench_loop.py [--duration S] [--rates 100,500,1000] [--json FILE]``
-(with ``--interface socketcan --channel vcan0`` it runs on a real vcan instead).
+Measured per loop:
+
+* **lateness** against the loop's own requested deadlines.  Ours: the loop sleeps to absolute
+  deadlines ``d += period`` and, when a cycle starts more than a period late, skips the missed
+  ones (``runtime/loop.py``); each cycle's start is measured against the deadline it was asked
+  for (``DriveLoop.cycle_deadline_s``, read by a cycle observer).  Raw: the same rule.
+  Naive: ``time.sleep(period)`` asks for a wake-up one period after the call; its lateness is
+  against that, so its drift is not lateness but shows as missed cycles.
+* **missed cycles per 10,000**, one count per loop: cycles its schedule skipped (ours and raw:
+  the skips of the rule above; for ours the loop's own ``missed_cycles`` counter over the same
+  window is printed next to it and must agree); naive: cycles a fixed schedule at the nominal
+  rate would have run in the window, less those it ran.
+* **CPU per cycle** of all the loop's threads (ours: the control thread and the receive thread;
+  naive: its loop and reader threads; raw: its one thread).
+* the bus's worst-case load at that configuration (``firmware_proto.busload``).
+
+Compare ratios within one run only: the machine is shared and noisy.
+
+Usage::
+
+    python tools/bench_loop.py                               # 100, 500, 1000 Hz, 1 ms feedback
+    python tools/bench_loop.py --rates 50,100,250,500,1000 --feedback-ms 10,1 --duration 10
+    python tools/bench_loop.py --interface socketcan --channel vcan0   # with the raw socket
 """
 
 from __future__ import annotations
@@ -25,8 +54,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import socket
 import struct
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import replace
@@ -34,42 +67,68 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from firmware_proto.busload import worst_case_bus_load
 from firmware_proto.crc import frame_crc
 from mecanum_drive.bus.can_port import CanDriveHardware
 from mecanum_drive.command.drive_state import DriveState, Request
 from mecanum_drive.config import CanConfig, RobotConfig, load_config
+from mecanum_drive.config.loader import default_config_path
 from mecanum_drive.core.se2 import Twist
-from mecanum_drive.runtime.loop import DriveLoop
+from mecanum_drive.core.wheels import WHEEL_ORDER
+from mecanum_drive.daemon.app import SWITCH_INTERVAL_S
+from mecanum_drive.runtime.drive import wire_drive
 from mecanum_drive.sim.robot import SimulatedRobot
 from mecanum_drive.sim.runner import SimRunner
 
-
-def thread_cpu_s(thread: threading.Thread) -> float:
-    """CPU seconds used so far by another thread (Linux)."""
-    ident = thread.ident
-    if ident is None:
-        return math.nan
-    return time.clock_gettime(time.pthread_getcpuclockid(ident))
-
-
-def rate_config(base: RobotConfig, hz: float, channel: str, interface: str) -> RobotConfig:
-    period = 1.0 / hz
-    return base.replace(
-        can=CanConfig(interface, channel, 1_000_000),
-        control=replace(base.control, loop_hz=hz, gc_freeze=True),
-        firmware=replace(base.firmware, feedback_period_s=max(period, 0.001)),
-        health=replace(base.health, feedback_timeout_s=max(0.1, 10 * period)),
-    )
+REPO_ROOT = Path(__file__).resolve().parent.parent
+#: WheelCommand by hand: CRC, counter | mode << 4, int16 speed (0.001 rad/s), little-endian.
+COMMAND = struct.Struct("<BBh")
+WHEEL_COMMAND_BASE_ID = 0x20  # the DBC's WheelCommand (32) and WheelStatus (48) + node id
+WHEEL_STATUS_BASE_ID = 0x30
+#: struct can_frame: id (u32), dlc (u8), 3 pad bytes, 8 data bytes.
+CAN_FRAME = struct.Struct("=IB3x8s")
 
 
-def stats(lateness_s: np.ndarray, cycles: int, expected: float, cpu_s: float) -> dict[str, Any]:
+def thread_cpu_s(thread: threading.Thread | None) -> float:
+    """CPU seconds used so far by a thread (Linux); 0 for none."""
+    if thread is None or thread.ident is None:
+        return 0.0
+    return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+
+
+def schedule_lateness(starts_s: np.ndarray, period_s: float) -> tuple[np.ndarray, int]:
+    """Each cycle's start against the deadline the loop asked for, and the cycles it skipped.
+
+    The rule of ``DriveLoop._main``: the first deadline is the first start; after each cycle
+    ``d += period``; a start more than a period late skips ``int(late / period)`` deadlines.
+    """
+    late = np.empty(starts_s.size)
+    missed = 0
+    deadline = float(starts_s[0]) if starts_s.size else 0.0
+    for i, start in enumerate(starts_s.tolist()):
+        lateness = start - deadline
+        late[i] = lateness
+        if lateness > period_s:
+            skipped = int(lateness / period_s)
+            missed += skipped
+            deadline += skipped * period_s
+        deadline += period_s
+    return late, missed
+
+
+def stats(lateness_s: np.ndarray, cycles: int, missed: int, cpu_s: float) -> dict[str, Any]:
+    """The common figures of one loop's window."""
     p50, p99, p999 = (
         np.percentile(lateness_s, [50, 99, 99.9]) if lateness_s.size else [math.nan] * 3
     )
     return {
         "cycles": cycles,
-        "missed_per_10k": max(0.0, (expected - cycles) / expected * 10_000),
+        "missed": missed,
+        "missed_per_10k": missed / max(cycles + missed, 1) * 10_000,
         "lateness_p50_us": float(p50) * 1e6,
         "lateness_p99_us": float(p99) * 1e6,
         "lateness_p999_us": float(p999) * 1e6,
@@ -78,75 +137,192 @@ def stats(lateness_s: np.ndarray, cycles: int, expected: float, cpu_s: float) ->
     }
 
 
+def bench_config(
+    base: RobotConfig,
+    hz: float,
+    feedback_s: float,
+    interface: str,
+    channel: str,
+    realtime_priority: int | None,
+    strict_supervision: bool = False,
+) -> RobotConfig:
+    """``base`` at ``hz`` with feedback every ``feedback_s``, on 1 Mbit/s.
+
+    Unless ``strict_supervision``, the feedback supervision lets a stream be late for about
+    50 ms (the default, 1.5 periods plus 2 misses, is 3.5 ms at 1 ms feedback, and on a shared
+    machine the boards' process is not run that often): this is a benchmark of the cycle's
+    cost and timing, not of fault detection, and a FAULT would end the window.
+    """
+    if not strict_supervision:
+        feedback = replace(
+            base.supervision.feedback,
+            tolerance=0.9,
+            miss_budget=max(2, round(0.05 / feedback_s)),
+            max_counter_delta=14,
+            max_window_errors=8,
+        )
+        base = base.replace(supervision=replace(base.supervision, feedback=feedback))
+    return base.replace(
+        can=CanConfig(interface, channel, 1_000_000),
+        control=replace(base.control, loop_hz=hz, realtime_priority=realtime_priority or None),
+        firmware=replace(base.firmware, feedback_period_s=feedback_s),
+    )
+
+
+def config_file(cfg: RobotConfig, folder: Path) -> Path:
+    """The default config file with this run's rates, for the boards' process."""
+    data = yaml.safe_load(default_config_path().read_text(encoding="utf-8"))
+    # The boards do not use the host's rate, and config/rules.py refuses a worst-case bus load
+    # over 80 % (1 kHz with 1 ms feedback is 92.7 % at 1 Mbit/s): the file the boards' process
+    # reads keeps the lowest rate; the host's configuration (built in this process) has the
+    # benchmark's, and the table prints the load.
+    data["control"]["loop_hz"] = 50.0
+    data["firmware"]["feedback_period_s"] = cfg.firmware.feedback_period_s
+    data["can"].update(interface=cfg.can.interface, channel=cfg.can.channel, bitrate=1_000_000)
+    path = folder / f"bench-{int(cfg.control.loop_hz)}-{cfg.firmware.feedback_period_s}.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+class Boards:
+    """The simulated boards, in a child process (default) or a thread of this one."""
+
+    def __init__(self, cfg: RobotConfig, mode: str, folder: Path) -> None:
+        self.mode = mode
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.runner: SimRunner | None = None
+        if mode == "thread":
+            self.runner = SimRunner.open(
+                SimulatedRobot(cfg),
+                interface=cfg.can.interface,
+                channel=cfg.can.channel,
+                receive_own_messages=False,
+            )
+            self.runner.start()
+            return
+        self.log = (folder / "sim.log").open("ab")
+        self.proc = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "mecanum_drive", "--log-level", "warning", "sim"),
+                *("--config", str(config_file(cfg, folder))),
+            ],
+            stdout=self.log,
+            stderr=self.log,
+            cwd=REPO_ROOT,
+        )
+        self._wait_for_status(cfg, folder)
+
+    def _wait_for_status(self, cfg: RobotConfig, folder: Path, timeout_s: float = 20.0) -> None:
+        """Until each of the four boards has sent a WheelStatus (the process imports and opens
+        its bus first: seconds on a loaded machine)."""
+        import can
+
+        status_ids = {WHEEL_STATUS_BASE_ID + cfg.wheels[w].node_id for w in WHEEL_ORDER}
+        bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel)
+        try:
+            end = time.monotonic() + timeout_s
+            while status_ids and time.monotonic() < end:
+                if self.proc is not None and self.proc.poll() is not None:
+                    raise SystemExit(f"the boards' process exited: see {folder / 'sim.log'}")
+                msg = bus.recv(timeout=0.1)
+                if msg is not None:
+                    status_ids.discard(msg.arbitration_id)
+        finally:
+            bus.shutdown()
+        if status_ids:
+            raise SystemExit(f"no WheelStatus from {sorted(status_ids)} in {timeout_s:.0f} s")
+
+    def stop(self) -> None:
+        if self.runner is not None:
+            self.runner.stop()
+        if self.proc is not None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+            self.log.close()
+
+
 def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
-    hw = CanDriveHardware.open(cfg)
-    wake: list[float] = []
-    clock = time.monotonic
+    """The drive as the daemon wires it, armed, driving a changing twist."""
+    starts: list[float] = []
+    deadlines: list[float] = []
 
     def observer(now_s: float, *_: object) -> None:
-        wake.append(now_s)
+        starts.append(now_s)
+        deadlines.append(loop.cycle_deadline_s)
 
-    loop = DriveLoop(cfg, hw, observers=(observer,), realtime=True)
-    loop.start()
-    loop.request(Request.ARM)
-    deadline = clock() + 2.0
-    while loop.state is not DriveState.ACTIVE and clock() < deadline:
-        time.sleep(0.01)
-    if loop.state is not DriveState.ACTIVE:
-        loop.stop()
-        raise SystemExit(f"drive did not arm: {loop.health().reason}")
-    loop_thread = loop._thread  # the benchmark needs the threads' CPU clocks
-    rx_thread = hw._thread
-    assert loop_thread is not None
-    start = clock()
-    wake.clear()
-    cpu0 = thread_cpu_s(loop_thread) + thread_cpu_s(rx_thread)
-    health0 = loop.health()
-    k = 0
-    while clock() - start < duration_s:
-        k += 1
-        loop.set_twist(
-            Twist(0.3 * math.sin(k / 20), 0.2 * math.cos(k / 30), 0.5 * math.sin(k / 40))
-        )
-        time.sleep(0.05)
-    cpu1 = thread_cpu_s(loop_thread) + thread_cpu_s(rx_thread)
-    health = loop.health()
-    loop.stop()
+    old_interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    hw = CanDriveHardware.open(cfg)
+    drive = wire_drive(cfg, hw, realtime=True, observers=(observer,))
+    loop = drive.loop
+    try:
+        drive.start()
+        loop.request(Request.ARM)
+        deadline = time.monotonic() + 3.0
+        while loop.state is not DriveState.ACTIVE and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if loop.state is not DriveState.ACTIVE:
+            return {"error": f"drive did not arm: {loop.health().reason}"}
+        threads = (loop._thread, hw._thread)  # the benchmark needs the threads' CPU clocks
+        time.sleep(0.5)  # past the arming transient
+        health0 = loop.health()
+        n0 = len(starts)
+        cpu0 = sum(thread_cpu_s(t) for t in threads)
+        end = time.monotonic() + duration_s
+        k = 0
+        while time.monotonic() < end:
+            k += 1
+            loop.set_twist(
+                Twist(0.3 * math.sin(k / 20), 0.2 * math.cos(k / 30), 0.5 * math.sin(k / 40))
+            )
+            time.sleep(0.05)  # a client at 20 Hz, as the jog tool and the ROS 2 node send
+        cpu1 = sum(thread_cpu_s(t) for t in threads)
+        n1 = len(starts)
+        health = loop.health()
+    finally:
+        drive.stop()
+        sys.setswitchinterval(old_interval)
+    times = np.array(starts[n0:n1])
     period = 1.0 / cfg.control.loop_hz
-    times = np.array(wake)
-    # Lateness against the loop's own ideal grid, anchored at its first cycle of the window.
-    grid = times[0] + period * np.round((times - times[0]) / period)
-    lateness = np.maximum(times - grid, 0.0)
-    cycles = health.loop.cycles - health0.loop.cycles
-    expected = (times[-1] - times[0]) / period + 1
-    out = stats(lateness, cycles, expected, cpu1 - cpu0)
+    # Against the deadline each cycle asked for (the loop's own, not a grid the benchmark
+    # fits); the skips by the loop's rule, which its own counter must match.
+    lateness = times - np.array(deadlines[n0:n1])
+    missed = int(np.sum(np.where(lateness > period, np.floor(lateness / period), 0.0)))
+    out = stats(lateness, times.size, missed, cpu1 - cpu0)
     out["achieved_hz"] = (times.size - 1) / (times[-1] - times[0])
-    out["missed_counter"] = health.loop.missed_cycles - health0.loop.missed_cycles
-    out["loop_thread_cpu_p50_us"] = health.loop.cpu_p50_s * 1e6
+    out["missed_loop_counter"] = health.loop.missed_cycles - health0.loop.missed_cycles
     out["frames_received"] = health.link.frames_received - health0.link.frames_received
     out["state"] = health.state.value
     return out
 
 
+def command_frame(node: int, counter: int) -> tuple[int, bytes]:
+    frame_id = WHEEL_COMMAND_BASE_ID + node
+    body = COMMAND.pack(0, counter, 0)
+    return frame_id, bytes([frame_crc(frame_id, body)]) + body[1:]
+
+
 def run_naive(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
+    """sleep(period), four hand-packed sends; a reader thread."""
     import can
 
     bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, receive_own_messages=False)
     period = 1.0 / cfg.control.loop_hz
-    # WheelCommand by hand: CRC, counter | mode << 4, int16 speed (0.001 rad/s), little-endian.
-    pack = struct.Struct("<BBh").pack
-    wake: list[float] = []
+    asked: list[float] = []  # the wake-up each sleep asked for
+    woke: list[float] = []
     stop = threading.Event()
 
     def naive() -> None:
         counter = 0
         while not stop.is_set():
+            asked.append(time.monotonic() + period)
             time.sleep(period)
-            wake.append(time.monotonic())
+            woke.append(time.monotonic())
             for node in range(4):
-                frame_id = 0x20 + node
-                body = pack(0, counter, 0)
-                data = bytes([frame_crc(frame_id, body)]) + body[1:]
+                frame_id, data = command_frame(node, counter)
                 bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
             counter = (counter + 1) & 0xF
 
@@ -158,22 +334,80 @@ def run_naive(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
     reader = threading.Thread(target=drain, daemon=True)
     worker.start()
     reader.start()
-    time.sleep(0.2)
+    time.sleep(0.5)
     cpu0 = thread_cpu_s(worker) + thread_cpu_s(reader)
-    n0 = len(wake)
+    n0 = len(woke)
     time.sleep(duration_s)
     cpu1 = thread_cpu_s(worker) + thread_cpu_s(reader)
-    n1 = len(wake)
+    n1 = len(woke)
     stop.set()
     worker.join()
     reader.join()
     bus.shutdown()
-    times = np.array(wake[n0:n1])
-    ideal = times[0] + period * np.arange(times.size)
-    lateness = np.maximum(times - ideal, 0.0)  # against the schedule it was asked to keep
-    expected = (times[-1] - times[0]) / period + 1
-    out = stats(lateness, times.size, expected, cpu1 - cpu0)
+    times = np.array(woke[n0:n1])
+    lateness = times - np.array(asked[n0:n1])
+    nominal = (times[-1] - times[0]) / period + 1
+    missed = max(0, round(nominal) - times.size)
+    out = stats(lateness, times.size, missed, cpu1 - cpu0)
     out["achieved_hz"] = (times.size - 1) / (times[-1] - times[0])
+    return out
+
+
+def run_raw(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
+    """A raw AF_CAN socket: absolute deadlines, struct sends, a non-blocking drain per cycle."""
+    period = 1.0 / cfg.control.loop_hz
+    sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    sock.bind((cfg.can.channel,))
+    sock.setblocking(False)
+    frames = []
+    for counter in range(16):
+        for node in range(4):
+            frame_id, data = command_frame(node, counter)
+            frames.append(CAN_FRAME.pack(frame_id, len(data), data))
+    starts: list[float] = []
+    received = 0
+    stop = threading.Event()
+
+    def work() -> None:
+        nonlocal received
+        deadline = time.monotonic()
+        counter = 0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now < deadline:
+                time.sleep(deadline - now)
+                now = time.monotonic()
+            starts.append(now)
+            late = now - deadline
+            if late > period:
+                deadline += int(late / period) * period
+            while True:
+                try:
+                    sock.recv(16)
+                except BlockingIOError:
+                    break
+                received += 1
+            for node in range(4):
+                sock.send(frames[counter * 4 + node])
+            counter = (counter + 1) & 0xF
+            deadline += period
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    time.sleep(0.5)
+    cpu0 = thread_cpu_s(worker)
+    n0 = len(starts)
+    time.sleep(duration_s)
+    cpu1 = thread_cpu_s(worker)
+    n1 = len(starts)
+    stop.set()
+    worker.join()
+    sock.close()
+    times = np.array(starts[n0:n1])
+    lateness, missed = schedule_lateness(times, period)
+    out = stats(lateness, times.size, missed, cpu1 - cpu0)
+    out["achieved_hz"] = (times.size - 1) / (times[-1] - times[0])
+    out["frames_received"] = received
     return out
 
 
@@ -181,52 +415,119 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="seconds per measurement")
     parser.add_argument("--rates", default="100,500,1000", help="loop rates in Hz")
-    parser.add_argument("--interface", default="virtual")
-    parser.add_argument("--channel", default="bench-loop")
+    parser.add_argument(
+        "--feedback-ms", default="1", help="the boards' feedback periods in ms, e.g. 10,1"
+    )
+    parser.add_argument(
+        "--boards",
+        choices=("process", "thread"),
+        default="process",
+        help="the simulated boards in a child process (default) or a thread of this one",
+    )
+    parser.add_argument(
+        "--interface",
+        default=None,
+        help="python-can interface (default: udp_multicast for --boards process, virtual for "
+        "thread; socketcan for a vcan, which adds the raw AF_CAN loop)",
+    )
+    parser.add_argument("--channel", default=None, help="python-can channel (default: own one)")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        help="control.realtime_priority for ours (0: the config's, none by default)",
+    )
+    parser.add_argument(
+        "--strict-supervision",
+        action="store_true",
+        help="keep the config's feedback supervision (a stream late after 1.5 periods plus 2 "
+        "misses) instead of the benchmark's 50 ms",
+    )
     parser.add_argument("--json", type=Path, default=Path("out/bench_loop.json"))
     args = parser.parse_args(argv)
+    interface = args.interface or ("udp_multicast" if args.boards == "process" else "virtual")
+    if args.boards == "thread" and interface != "virtual":
+        parser.error("--boards thread runs on python-can's virtual bus only")
+    if args.boards == "process" and interface == "virtual":
+        parser.error("python-can's virtual bus does not reach another process")
+    if interface == "udp_multicast":
+        default_channel = f"239.74.{os.getpid() % 200 + 10}.{os.getppid() % 200 + 10}"
+    else:
+        default_channel = f"bench-loop-{os.getpid()}"
+    channel = args.channel or default_channel
     base = load_config()
+    priority = args.realtime_priority or base.control.realtime_priority
     results: dict[str, Any] = {
-        "interface": args.interface,
+        "interface": interface,
+        "channel": channel,
+        "boards": args.boards,
         "duration_s": args.duration,
-        "rates": {},
+        "switch_interval_s": SWITCH_INTERVAL_S,
+        "realtime_priority": priority,
+        "strict_supervision": args.strict_supervision,
+        "runs": [],
     }
-    rows = []
-    for hz in (float(r) for r in args.rates.split(",")):
-        channel = f"{args.channel}-{int(hz)}" if args.interface == "virtual" else args.channel
-        cfg = rate_config(base, hz, channel, args.interface)
-        sim = SimRunner.open(
-            SimulatedRobot(cfg),
-            interface=args.interface,
-            channel=channel,
-            receive_own_messages=False,
-        )
-        sim.start()
-        try:
-            naive = run_naive(cfg, args.duration)
-            ours = run_ours(cfg, args.duration)
-        finally:
-            sim.stop()
-        results["rates"][str(int(hz))] = {"ours": ours, "naive": naive}
-        for name, r in (("ours", ours), ("naive", naive)):
-            rows.append((int(hz), name, r))
-        print(f"... {int(hz)} Hz done", file=sys.stderr)
+    # Ours first: it arms the boards and disarms them when it stops; the naive loops' HOLD
+    # frames after it change nothing on a disarmed board (before it, their counter sequence
+    # would meet ours on the same ids).
+    loops = ("ours", "naive", "raw") if interface == "socketcan" else ("ours", "naive")
+    runners = {"ours": run_ours, "naive": run_naive, "raw": run_raw}
+    rows: list[tuple[float, float, float, str, dict[str, Any]]] = []
+    folder = Path(tempfile.mkdtemp(prefix="bench-loop-"))
+    for feedback_ms in (float(f) for f in args.feedback_ms.split(",")):
+        for hz in (float(r) for r in args.rates.split(",")):
+            cfg = bench_config(
+                base,
+                hz,
+                feedback_ms / 1000.0,
+                interface,
+                channel,
+                priority,
+                strict_supervision=args.strict_supervision,
+            )
+            load = worst_case_bus_load(
+                1_000_000, hz, 1000.0 / feedback_ms, 1.0 / cfg.firmware.status_period_s
+            )
+            boards = Boards(cfg, args.boards, folder)
+            try:
+                run: dict[str, Any] = {
+                    "loop_hz": hz,
+                    "feedback_ms": feedback_ms,
+                    "bus_load_percent": load.percent,
+                }
+                for name in loops:
+                    run[name] = runners[name](cfg, args.duration)
+                    rows.append((hz, feedback_ms, load.percent, name, run[name]))
+            finally:
+                boards.stop()
+            results["runs"].append(run)
+            print(f"... {hz:g} Hz, feedback {feedback_ms:g} ms done", file=sys.stderr)
     header = (
-        f"{'Hz':>5} {'loop':<6} {'rate Hz':>8} {'late p50':>9} {'p99':>8} {'p99.9':>8} "
-        f"{'max':>8} {'miss/10k':>9} {'CPU/cyc':>8}"
+        f"{'Hz':>5} {'fb ms':>5} {'bus %':>5} {'loop':<6} {'rate Hz':>8} {'late p50':>9} "
+        f"{'p99':>8} {'p99.9':>8} {'max':>9} {'miss/10k':>9} {'CPU/cyc':>8}"
     )
     print(header)
     print("-" * len(header))
-    for hz, name, r in rows:
+    for hz, fb, busp, name, r in rows:
+        if "error" in r:
+            print(f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} {r['error']}")
+            continue
+        if r.get("state", "ACTIVE") != "ACTIVE":
+            print(f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} left ACTIVE: {r['state']}")
+        check = f"  (loop's counter {r['missed_loop_counter']})" if name == "ours" else ""
         print(
-            f"{hz:>5} {name:<6} {r['achieved_hz']:8.1f} {r['lateness_p50_us']:8.0f}u "
-            f"{r['lateness_p99_us']:7.0f}u {r['lateness_p999_us']:7.0f}u "
-            f"{r['lateness_max_us']:7.0f}u {r['missed_per_10k']:9.1f} "
-            f"{r['cpu_per_cycle_us']:7.0f}u"
+            f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} {r['achieved_hz']:8.1f} "
+            f"{r['lateness_p50_us']:8.0f}u {r['lateness_p99_us']:7.0f}u "
+            f"{r['lateness_p999_us']:7.0f}u {r['lateness_max_us']:8.0f}u "
+            f"{r['missed_per_10k']:9.1f} {r['cpu_per_cycle_us']:7.0f}u{check}"
         )
-    print("(lateness against the ideal schedule; CPU per cycle: loop thread + receive thread)")
+    print(
+        f"(boards: {args.boards}, bus: {interface} {channel}; lateness against each loop's own "
+        "requested deadlines; CPU per cycle: all the loop's threads; bus: worst-case load at "
+        "1 Mbit/s)"
+    )
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2))
+    args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.json}")
     return 0
 

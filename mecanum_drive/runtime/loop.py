@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -86,6 +87,9 @@ class DriveLoop:
         self._cpu = TimingWindow()
         self._cycles = 0
         self._missed = 0
+        #: The deadline the running cycle was asked for (before a late cycle re-aligns the
+        #: schedule), monotonic s: what its lateness is measured against (tools/bench_loop.py).
+        self.cycle_deadline_s = math.nan
         self._cycle_errors = 0
         self._last: CycleResult | None = None
         self._last_now_s: float | None = None
@@ -311,6 +315,7 @@ class DriveLoop:
                 self._sleep(deadline - now)
                 now = self._clock()
             lateness = now - deadline
+            self.cycle_deadline_s = deadline
             # Recorded before the re-alignment: a 1 s stall is 1 s late, not one period.
             self._lateness.add(lateness)
             if lateness > period:

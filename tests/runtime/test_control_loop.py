@@ -479,3 +479,40 @@ def test_loop_lateness_shows_a_one_second_stall_in_full(robot_config: RobotConfi
     # late, 99 periods (as the issue saw), and its lateness says so.
     assert stats.missed_cycles == 99
     assert stats.lateness_max_s == pytest.approx(0.99)
+
+
+def test_each_cycle_names_the_deadline_it_was_asked_for(robot_config: RobotConfig) -> None:
+    """``cycle_deadline_s`` is the deadline a cycle was scheduled for, before a late cycle
+    re-aligns the schedule (tools/bench_loop.py measures lateness against it): on a fake clock,
+    the cycle after a 1 s stall reads the deadline 10 ms after the stalled one, not a re-aligned
+    one, and the cycle after that is back on the re-aligned grid."""
+    hw = FakeHardware(robot_config)
+    clock = [0.0]
+    seen: list[tuple[float, float]] = []
+
+    def sleep(seconds: float) -> None:
+        clock[0] += seconds
+
+    loop = DriveLoop(robot_config, hw, clock=lambda: clock[0], sleep=sleep, realtime=False)
+    run_cycle = loop.run_cycle
+
+    def timed_cycle(now_s: float) -> object:
+        hw.now = now_s
+        seen.append((now_s, loop.cycle_deadline_s))
+        if len(seen) == 3:
+            clock[0] += 1.0  # this cycle stalls for a second
+        if len(seen) == 6:
+            loop._running.clear()
+        return run_cycle(now_s)
+
+    loop.run_cycle = timed_cycle  # type: ignore[method-assign]
+    loop._running.set()
+    loop._main()
+    period = 1.0 / robot_config.control.loop_hz
+    starts = [s for s, _ in seen]
+    deadlines = [d for _, d in seen]
+    assert deadlines[:4] == pytest.approx([0.0, period, 2 * period, 3 * period])
+    assert starts[3] - deadlines[3] == pytest.approx(1.0 - period)  # 0.99 s late, in full
+    # Re-aligned: 99 deadlines skipped, the next one is a period after the late cycle's slot.
+    assert deadlines[4] == pytest.approx(3 * period + 99 * period + period)
+    assert starts[4] - deadlines[4] < period
