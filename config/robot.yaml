@@ -121,6 +121,12 @@ odometry:
   max_sample_interval_s: 0.5      # a wheel silent longer than this is re-synced, not integrated
   imu_yaw_rate_noise_radps: 0.01  # 1-sigma of the IMU yaw rate (used when an IMU is on the bus)
   imu_gate_chi2: 10.83            # IMU yaw-rate innovation (1 dof): reject above
+  gyro_bias_initial_radps: 0.01   # with an IMU: 1-sigma of the gyro bias at start
+  gyro_bias_noise_radps: 1.0e-4   # with an IMU: gyro bias random walk, rad/s/sqrt(s)
+  imu_override_samples: 5         # IMU wins on yaw rate after this many disagreeing samples
+  imu_max_yaw_accel_radps2: 30.0  # a self-consistent IMU changes its rate by at most this
+  pose_history_s: 1.0             # an absolute pose this old is still fused at its time
+  pose_gate_chi2: 16.27           # absolute pose innovation (3 dof, 99.9 %): reject above
   unused_axis_variance: 1.0e+6    # published variance of z, roll, pitch (never 1e308)
 
 # The keyboard jog tool (mecanum-drive jog, docs/jog.md).  Speeds are also capped by limits.*.

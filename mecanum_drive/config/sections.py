@@ -284,6 +284,19 @@ class OdometryConfig:
     imu_yaw_rate_noise_radps: float = bounded(0.01, gt=0.0)
     #: The IMU yaw rate's chi-square (1 dof) above which it is rejected.
     imu_gate_chi2: float = bounded(10.83, gt=0.0)
+    #: With an IMU: 1-sigma of the gyro's yaw-rate bias at start (its state's prior).
+    gyro_bias_initial_radps: float = bounded(0.01, gt=0.0, le=1.0)
+    #: With an IMU: random-walk density of the gyro bias, rad/s/sqrt(s).
+    gyro_bias_noise_radps: float = bounded(1e-4, gt=0.0, le=1.0)
+    #: The IMU wins on yaw rate after this many self-consistent samples in a row that disagree
+    #: with the wheels' yaw rate (and gives it back after as many that agree).
+    imu_override_samples: int = bounded(5, ge=1, le=1000)
+    #: Largest yaw acceleration a self-consistent IMU shows between two samples.
+    imu_max_yaw_accel_radps2: float = bounded(30.0, gt=0.0)
+    #: How far back an absolute pose may be fused at its time (0: only at the filter's time).
+    pose_history_s: float = bounded(1.0, ge=0.0, le=10.0)
+    #: An absolute pose whose innovation's chi-square (3 dof) is above this is rejected.
+    pose_gate_chi2: float = bounded(16.27, gt=0.0)
     #: Variance published for the axes a planar robot does not estimate (z, roll, pitch...).
     unused_axis_variance: float = bounded(1e6, gt=0.0, le=1e12)
 

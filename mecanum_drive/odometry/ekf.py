@@ -13,8 +13,9 @@ State (odom frame, REP-105), indices :data:`IX` ... :data:`IWZ`::
     x = (x, y, theta, vx, vy, wz)
 
 pose of ``base_link`` in ``odom`` (m, m, rad in (-pi, pi]) and the body twist in ``base_link``
-(m/s, m/s, rad/s), held constant over each prediction interval.  Equations E1-E6:
-docs/odometry.md.
+(m/s, m/s, rad/s), held constant over each prediction interval.  With an IMU the state grows a
+seventh entry, the gyro's yaw-rate bias ``b`` (rad/s, index :data:`IB`), a random walk that the
+IMU measures as ``wz + b``.  Equations E1-E8: docs/odometry.md.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ from mecanum_drive.core.wheels import FloatArray
 
 STATE_DIM = 6
 IX, IY, ITH, IVX, IVY, IWZ = range(STATE_DIM)
+#: Index of the gyro-bias state (present when the filter has ``dim == STATE_DIM_WITH_BIAS``).
+IB = STATE_DIM
+STATE_DIM_WITH_BIAS = STATE_DIM + 1
 #: Below this |wz dt| the arc coefficients' derivatives use their Taylor series.
 _SERIES_ANGLE_RAD = 1e-2
 
@@ -95,7 +99,7 @@ def _fill_jacobian(jac: FloatArray, th: float, vx: float, vy: float, wz: float, 
     ddy_dvx, ddy_dvy, ddy_dwz = c_c * dt, s_c * dt, (vx * dc_c + vy * ds_c) * dt * dt
     c, s = math.cos(th), math.sin(th)
     # Rows x, y; columns theta, vx, vy, wz (E3).  One slice assignment: cheaper than eight.
-    jac[IX : IY + 1, ITH:] = (
+    jac[IX : IY + 1, ITH : IWZ + 1] = (
         (
             -s * dx - c * dy,
             c * ddx_dvx - s * ddy_dvx,
@@ -182,6 +186,7 @@ class PlanarEkf:
         its row and column (a congruence, so ``P`` stays positive definite).  This bounds the
         covariance during long gaps instead of letting it overflow.
     :param backend: ``"numpy"`` (default) or ``"filterpy"`` for the twist update, see module.
+    :param dim: :data:`STATE_DIM` (6), or :data:`STATE_DIM_WITH_BIAS` (7) with a gyro bias.
 
     The numpy path writes into preallocated buffers (two for ``P``, used in turn, so no step
     allocates a 6 x 6 array); ``kf.P`` always refers to the current one.
@@ -196,6 +201,7 @@ class PlanarEkf:
         "_bm",
         "_caps",
         "_diag_views",
+        "_dim",
         "_dx",
         "_eye_twist",
         "_f",
@@ -215,43 +221,48 @@ class PlanarEkf:
         initial_covariance_diag: Sequence[float],
         covariance_caps: Sequence[float],
         backend: Backend = "numpy",
+        dim: int = STATE_DIM,
     ) -> None:
         if backend not in ("numpy", "filterpy"):
             raise ValueError(f"backend must be 'numpy' or 'filterpy', got {backend!r}")
-        if len(initial_covariance_diag) != STATE_DIM or len(covariance_caps) != STATE_DIM:
-            raise ValueError("initial_covariance_diag and covariance_caps need 6 values each")
+        if dim not in (STATE_DIM, STATE_DIM_WITH_BIAS):
+            raise ValueError(f"dim must be {STATE_DIM} or {STATE_DIM_WITH_BIAS}, got {dim!r}")
+        if len(initial_covariance_diag) != dim or len(covariance_caps) != dim:
+            raise ValueError(f"initial_covariance_diag and covariance_caps need {dim} values each")
         if not all(
             math.isfinite(v) and v > 0.0 for v in (*initial_covariance_diag, *covariance_caps)
         ):
             raise ValueError("variances must be finite and > 0")
         self._backend: Backend = backend
-        kf: Any = ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=3)
-        self._p_bufs = (np.zeros((STATE_DIM, STATE_DIM)), np.zeros((STATE_DIM, STATE_DIM)))
-        kf.x = np.zeros(STATE_DIM)
+        self._dim = dim
+        n = dim
+        kf: Any = ExtendedKalmanFilter(dim_x=n, dim_z=3)
+        self._p_bufs = (np.zeros((n, n)), np.zeros((n, n)))
+        kf.x = np.zeros(n)
         kf.P = self._p_bufs[0]
         kf.P[...] = np.diag(np.asarray(initial_covariance_diag, dtype=np.float64))
         self._kf = kf
         self._caps = tuple(float(v) for v in covariance_caps)
-        self._f = np.eye(STATE_DIM)
+        self._f = np.eye(n)
         self._f_t = self._f.T  # a view: follows every write into F
-        self._diag_views = tuple(buf.reshape(-1)[:: STATE_DIM + 1] for buf in self._p_bufs)
+        self._diag_views = tuple(buf.reshape(-1)[:: n + 1] for buf in self._p_bufs)
         # Joseph form as one product: (I-KH) P (I-KH)^T + K R K^T = B M B^T with
-        # B = [I-KH | K] (6 x 9) and M = diag(P, R) (9 x 9).  H = [0 I] leaves the first three
-        # columns of I-KH those of I, so only B's columns 3..8 change per update.
-        self._b = np.zeros((STATE_DIM, STATE_DIM + 3))
-        self._b[:, :STATE_DIM] = np.eye(STATE_DIM)
-        self._b_a = self._b[:, IVX:STATE_DIM]
-        self._b_gain = self._b[:, STATE_DIM:]
-        self._m = np.zeros((STATE_DIM + 3, STATE_DIM + 3))
-        self._m_p = self._m[:STATE_DIM, :STATE_DIM]
-        self._m_r = self._m[STATE_DIM:, STATE_DIM:]
-        self._bm = np.zeros((STATE_DIM, STATE_DIM + 3))
-        self._eye_twist = np.eye(STATE_DIM)[:, IVX:].copy()
-        self._a = np.eye(STATE_DIM)
-        self._dx = np.zeros(STATE_DIM)
-        self._tmp = np.zeros((STATE_DIM, STATE_DIM))
-        self._h = np.zeros((3, STATE_DIM))
-        self._h[:, IVX:] = np.eye(3)
+        # B = [I-KH | K] (n x n+3) and M = diag(P, R).  H = [0 I 0] leaves all columns of I-KH
+        # but the twist's those of I, so only B's twist and gain columns change per update.
+        self._b = np.zeros((n, n + 3))
+        self._b[:, :n] = np.eye(n)
+        self._b_a = self._b[:, IVX : IWZ + 1]
+        self._b_gain = self._b[:, n:]
+        self._m = np.zeros((n + 3, n + 3))
+        self._m_p = self._m[:n, :n]
+        self._m_r = self._m[n:, n:]
+        self._bm = np.zeros((n, n + 3))
+        self._eye_twist = np.eye(n)[:, IVX : IWZ + 1].copy()
+        self._a = np.eye(n)
+        self._dx = np.zeros(n)
+        self._tmp = np.zeros((n, n))
+        self._h = np.zeros((3, n))
+        self._h[:, IVX : IWZ + 1] = np.eye(3)
         #: Variances scaled back to their cap so far.
         self.clamps = 0
 
@@ -263,15 +274,30 @@ class PlanarEkf:
         return self._backend
 
     @property
+    def dim(self) -> int:
+        """Length of the state: 6, or 7 with the gyro bias."""
+        return self._dim
+
+    @property
+    def has_bias(self) -> bool:
+        """True when the state holds the gyro's yaw-rate bias."""
+        return self._dim == STATE_DIM_WITH_BIAS
+
+    @property
+    def gyro_bias_radps(self) -> float | None:
+        """The estimated gyro yaw-rate bias, rad/s; None without the bias state."""
+        return float(self._kf.x[IB]) if self._dim == STATE_DIM_WITH_BIAS else None
+
+    @property
     def x(self) -> FloatArray:
-        """The state vector (6,), read-only view."""
+        """The state vector (6 or 7,), read-only view."""
         view: FloatArray = self._kf.x.view()
         view.setflags(write=False)
         return view
 
     @property
     def p(self) -> FloatArray:
-        """The covariance (6 x 6), read-only view."""
+        """The covariance (6 x 6 or 7 x 7), read-only view."""
         view: FloatArray = self._kf.P.view()
         view.setflags(write=False)
         return view
@@ -285,12 +311,12 @@ class PlanarEkf:
     @property
     def twist(self) -> Twist:
         """The twist part of the state."""
-        vx, vy, wz = self._kf.x[3:].tolist()
+        vx, vy, wz = self._kf.x[IVX : IWZ + 1].tolist()
         return Twist(vx, vy, wz)
 
     def twist_values(self) -> Vec3:
         """``(vx, vy, wz)`` of the state as plain floats."""
-        vx, vy, wz = self._kf.x[IVX:].tolist()
+        vx, vy, wz = self._kf.x[IVX : IWZ + 1].tolist()
         return (vx, vy, wz)
 
     def copy_state(self) -> tuple[FloatArray, FloatArray]:
@@ -299,9 +325,9 @@ class PlanarEkf:
 
     def set_state(self, x: Sequence[float] | FloatArray, p: FloatArray) -> None:
         """Replace state and covariance (theta is wrapped, P symmetrised)."""
-        state = np.array(x, dtype=np.float64).reshape(STATE_DIM)
+        state = np.array(x, dtype=np.float64).reshape(self._dim)
         state[ITH] = wrap_angle(float(state[ITH]))
-        cov = np.array(p, dtype=np.float64).reshape(STATE_DIM, STATE_DIM)
+        cov = np.array(p, dtype=np.float64).reshape(self._dim, self._dim)
         out = self._spare()
         out[...] = 0.5 * (cov + cov.T)
         self._kf.x = state
@@ -329,10 +355,11 @@ class PlanarEkf:
     def predict(self, dt_s: float, q_diag: Sequence[float]) -> None:
         """Move the state ``dt_s`` seconds ahead: exact SE(2) arc, ``P = F P F^T + Q``.
 
-        :param q_diag: the six process-noise variances accumulated over this interval.
+        :param q_diag: the process-noise variances (one per state) accumulated over this
+            interval.
         """
         kf = self._kf
-        x, y, th, vx, vy, wz = kf.x.tolist()
+        x, y, th, vx, vy, wz = kf.x[:STATE_DIM].tolist()
         dx, dy, dth = arc_displacement(Twist(vx, vy, wz), dt_s)
         c, s = math.cos(th), math.sin(th)
         f = self._f
@@ -354,7 +381,7 @@ class PlanarEkf:
         p = self._kf.P
         diag = p.diagonal().tolist()
         caps = self._caps
-        for i in range(STATE_DIM):
+        for i in range(self._dim):
             if diag[i] > caps[i]:
                 scale = math.sqrt(caps[i] / diag[i])
                 p[i, :] *= scale
@@ -366,8 +393,8 @@ class PlanarEkf:
     def twist_innovation(self, z: Vec3, r: Sym3) -> TwistInnovation:
         """Innovation of a measured twist ``z`` (covariance ``r``) against the prior."""
         kf = self._kf
-        (p33, p34, p35), (_, p44, p45), (_, _, p55) = kf.P[IVX:, IVX:].tolist()
-        vx, vy, wz = kf.x[IVX:].tolist()
+        (p33, p34, p35), (_, p44, p45), (_, _, p55) = kf.P[IVX : IWZ + 1, IVX : IWZ + 1].tolist()
+        vx, vy, wz = kf.x[IVX : IWZ + 1].tolist()
         y: Vec3 = (z[0] - vx, z[1] - vy, z[2] - wz)
         r0, r1, r2, r3, r4, r5 = r
         s_inv, det = inverse_sym3((p33 + r0, p34 + r1, p35 + r2, p44 + r3, p45 + r4, p55 + r5))
@@ -400,7 +427,7 @@ class PlanarEkf:
             r0, r1, r2, r3, r4, r5 = r_tri
             s0, s1, s2, s3, s4, s5 = s_inv_tri
             gain = self._b_gain
-            np.matmul(p[:, IVX:], ((s0, s1, s2), (s1, s3, s4), (s2, s4, s5)), out=gain)  # K
+            np.matmul(p[:, IVX : IWZ + 1], ((s0, s1, s2), (s1, s3, s4), (s2, s4, s5)), out=gain)
             np.matmul(gain, innovation.y, out=self._dx)
             kf.x += self._dx
             np.subtract(self._eye_twist, gain, out=self._b_a)  # I - K H
@@ -413,25 +440,74 @@ class PlanarEkf:
         kf.x[ITH] = wrap_angle(float(kf.x[ITH]))
 
     def yaw_rate_d2(self, yaw_rate_radps: float, variance: float) -> float:
-        """Squared Mahalanobis distance (1 dof) of a yaw-rate measurement against the prior."""
-        p_ww = float(self._kf.P[IWZ, IWZ])
-        y = yaw_rate_radps - float(self._kf.x[IWZ])
-        return y * y / (p_ww + variance)
+        """Squared Mahalanobis distance (1 dof) of a yaw-rate measurement against the prior.
 
-    def update_yaw_rate(self, yaw_rate_radps: float, variance: float) -> None:
-        """Fuse a yaw-rate measurement (H = e_wz), Joseph form."""
+        The gyro measures ``wz + b`` when the state holds its bias (E7), else ``wz``.
+        """
+        y, s = self._yaw_rate_innovation(yaw_rate_radps, variance)
+        return y * y / s
+
+    def _yaw_rate_innovation(self, yaw_rate_radps: float, variance: float) -> tuple[float, float]:
+        """Innovation ``w - h x`` and its variance ``h P h^T + var`` of a gyro rate (E7)."""
+        p = self._kf.P
+        x = self._kf.x
+        if self._dim == STATE_DIM_WITH_BIAS:
+            s = float(p[IWZ, IWZ] + 2.0 * p[IWZ, IB] + p[IB, IB]) + variance
+            return yaw_rate_radps - float(x[IWZ] + x[IB]), s
+        return yaw_rate_radps - float(x[IWZ]), float(p[IWZ, IWZ]) + variance
+
+    def update_yaw_rate(
+        self, yaw_rate_radps: float, variance: float, *, freeze_bias: bool = False
+    ) -> None:
+        """Fuse a yaw-rate measurement (h = e_wz, plus e_b with the bias state), Joseph form.
+
+        :param freeze_bias: leave the bias where it is (its gain set to zero, E7): for a rate
+            that the wheels cannot confirm, which says nothing about the bias.  The Joseph form
+            keeps ``P`` exact for any gain.
+        """
         kf = self._kf
         p = kf.P
-        s = float(p[IWZ, IWZ]) + variance
-        gain = p[:, IWZ] / s  # (6,)
-        kf.x += gain * (yaw_rate_radps - float(kf.x[IWZ]))
+        y, s = self._yaw_rate_innovation(yaw_rate_radps, variance)
+        with_bias = self._dim == STATE_DIM_WITH_BIAS
+        frozen = with_bias and freeze_bias
+        if frozen:
+            # The bias as a known constant: h = e_wz, its uncertainty added to the noise, so
+            # the update neither moves the bias nor correlates it with the twist.
+            variance += float(p[IB, IB])
+            s = float(p[IWZ, IWZ]) + variance
+            gain = p[:, IWZ] / s
+            gain[IB] = 0.0
+        else:
+            ph = p[:, IWZ] + p[:, IB] if with_bias else p[:, IWZ]
+            gain = ph / s  # (n,)
+        kf.x += gain * y
         a = self._a
-        a[:, IVX:] = self._eye_twist
+        a[...] = 0.0
+        a.reshape(-1)[:: self._dim + 1] = 1.0
         a[:, IWZ] -= gain
+        if with_bias and not frozen:
+            a[:, IB] -= gain
         out = self._spare()
         np.matmul(a, p, out=self._tmp)
         np.matmul(self._tmp, a.T, out=out)
         out += variance * np.outer(gain, gain)
+        kf.P = out
+        kf.x[ITH] = wrap_angle(float(kf.x[ITH]))
+
+    def update_linear(self, y: FloatArray, h: FloatArray, r: FloatArray) -> None:
+        """Fuse a linearised measurement: innovation ``y`` (m,), Jacobian ``h`` (m x n) and
+        covariance ``r`` (m x m), Joseph form (E8; used for absolute poses, which are rare, so
+        this allocates).  The caller has gated the innovation."""
+        kf = self._kf
+        p = kf.P
+        s = h @ p @ h.T + r
+        gain = np.linalg.solve(s, h @ p).T  # P H^T S^-1 (S symmetric)
+        kf.x += gain @ y
+        a = np.eye(self._dim) - gain @ h
+        out = self._spare()
+        out[...] = a @ p @ a.T + gain @ r @ gain.T
+        out += out.T
+        out *= 0.5
         kf.P = out
         kf.x[ITH] = wrap_angle(float(kf.x[ITH]))
 
@@ -444,5 +520,5 @@ class PlanarEkf:
 
     @staticmethod
     def _hx(x: Any) -> FloatArray:
-        twist: FloatArray = np.asarray(x, dtype=np.float64)[IVX:]
+        twist: FloatArray = np.asarray(x, dtype=np.float64)[IVX : IWZ + 1]
         return twist

@@ -6,8 +6,10 @@ encoder, wrapping modulo 2^32, in the board's own sign) into
 
 * the unwrapped wheel angle in rad, positive when the wheel rolls the robot forward
   (``wheel = direction * board``, since ``board = direction * wheel`` with ``direction = +-1``);
-* the wheel rotation between two consecutive samples, over the *actual* interval between their
-  timestamps, so a missed feedback frame simply yields one delta over two periods.
+* the wheel rotation between two consecutive samples, over the *actual* interval between them,
+  so a missed feedback frame simply yields one delta over two periods.  The interval is the
+  difference of the board's own sample times when the frames carry them (a frame the host
+  received late is still a period after the previous one), else of the host stamps.
 
 A change of position that no plausible wheel speed explains (a board that rebooted and restarted
 from 0, a corrupted frame) is not turned into a huge delta: the tracker re-synchronises on the new
@@ -99,8 +101,10 @@ class EncoderTracker:
         "_ever_primed",
         "_jump_limit_counts_ps",
         "_jump_slack_counts",
+        "_last_board_s",
         "_last_counts",
         "_last_delta_counts",
+        "_last_interval_s",
         "_last_stamp_s",
         "_max_interval_s",
         "_min_interval_s",
@@ -143,6 +147,8 @@ class EncoderTracker:
         self._min_interval_s = float(min_interval_s)
         self._last_counts: int | None = None
         self._last_stamp_s = -math.inf
+        self._last_board_s: float | None = None
+        self._last_interval_s = 0.0
         self._unwrapped_counts = 0
         self._last_delta_counts = 0
         self._ever_primed = False
@@ -176,6 +182,12 @@ class EncoderTracker:
         return self._last_stamp_s
 
     @property
+    def last_interval_s(self) -> float:
+        """The interval the latest delta spans, s: board time when both samples carried it,
+        else host stamps (equation N4)."""
+        return self._last_interval_s
+
+    @property
     def angle_rad(self) -> float:
         """Unwrapped wheel angle, rad, positive rolls the robot forward.
 
@@ -193,30 +205,40 @@ class EncoderTracker:
         """Forget the reference sample; the next sample primes the tracker again."""
         self._last_counts = None
         self._last_stamp_s = -math.inf
+        self._last_board_s = None
         self.last_event = EncoderEvent.NONE
 
-    def update(self, position_counts: int, stamp_s: float) -> EncoderDelta | None:
+    def update(
+        self, position_counts: int, stamp_s: float, board_time_s: float | None = None
+    ) -> EncoderDelta | None:
         """Feed one raw sample; return the wheel rotation since the previous one, if usable.
 
         :param position_counts: raw encoder position from the wire (int32 or uint32; wraps).
         :param stamp_s: the sample's timestamp, s (any monotonic time base).
+        :param board_time_s: the board's own sample time, s, or None (see :meth:`advance`).
         :returns: the delta, or None when the sample primes, re-synchronises, or is ignored
             (see :attr:`last_event`).
         """
-        previous_s = self._last_stamp_s
-        delta_rad = self.advance(position_counts, stamp_s)
+        delta_rad = self.advance(position_counts, stamp_s, board_time_s)
         if delta_rad is None:
             return None
         return EncoderDelta(
             delta_rad=delta_rad,
-            interval_s=stamp_s - previous_s,
+            interval_s=self._last_interval_s,
             stamp_s=stamp_s,
             delta_counts=self._last_delta_counts,
         )
 
-    def advance(self, position_counts: int, stamp_s: float) -> float | None:
+    def advance(
+        self, position_counts: int, stamp_s: float, board_time_s: float | None = None
+    ) -> float | None:
         """:meth:`update` without the result object (the odometry's per-cycle path).
 
+        :param board_time_s: the board's own clock at the sample, s (one time base per board),
+            or None.  When this and the previous sample both carry one, their difference is the
+            delta's interval (:attr:`last_interval_s`) for the gap and plausibility checks too;
+            a board time that does not advance (a board that rebooted its clock) re-synchronises.
+            The host stamp still orders the samples and finds duplicates.
         :returns: the wheel rotation in rad since the previous sample (whose timestamp was
             :attr:`last_stamp_s` before the call), or None as :meth:`update`.
         """
@@ -233,6 +255,7 @@ class EncoderTracker:
                 self._unwrapped_counts = to_int32(counts)
                 self._ever_primed = True
             self._accept(counts, stamp_s, EncoderEvent.PRIMED)
+            self._last_board_s = _finite_or_none(board_time_s)
             return None
         interval_s = stamp_s - self._last_stamp_s
         if interval_s <= 0.0:
@@ -245,6 +268,17 @@ class EncoderTracker:
         delta_counts = ((counts - last + _HALF_MODULUS) % COUNTS_MODULUS) - _HALF_MODULUS
         self._last_counts = counts
         self._last_stamp_s = stamp_s
+        board_s = _finite_or_none(board_time_s)
+        last_board_s = self._last_board_s
+        self._last_board_s = board_s
+        if board_s is not None and last_board_s is not None:
+            # N4: the board's own interval; a late frame's host stamp says nothing about it.
+            interval_s = board_s - last_board_s
+            if interval_s <= 0.0:
+                self.gap_resyncs += 1
+                self.last_event = EncoderEvent.RESYNC_GAP
+                return None
+        self._last_interval_s = interval_s
         if interval_s > self._max_interval_s:
             self.gap_resyncs += 1
             self.last_event = EncoderEvent.RESYNC_GAP
@@ -265,3 +299,8 @@ class EncoderTracker:
         self._last_counts = counts
         self._last_stamp_s = stamp_s
         self.last_event = event
+
+
+def _finite_or_none(value: float | None) -> float | None:
+    """``value`` when it is a finite number, else None (a bad board time is no board time)."""
+    return value if value is not None and math.isfinite(value) else None

@@ -38,9 +38,11 @@ API, as the control loop uses it (one thread owns the object)::
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
-from collections.abc import Mapping
+from collections import deque
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -48,10 +50,19 @@ import numpy as np
 
 from mecanum_drive.config import OdometryConfig, RobotConfig, WheelsConfig
 from mecanum_drive.core.kinematics import MecanumKinematics, kinematics_from_config
-from mecanum_drive.core.se2 import Pose2D, Twist
+from mecanum_drive.core.se2 import Pose2D, Twist, wrap_angle
 from mecanum_drive.core.wheels import WHEEL_ORDER, FloatArray, Wheel
 from mecanum_drive.errors import ConfigError, ConfigIssue
-from mecanum_drive.odometry.ekf import Backend, PlanarEkf, TwistInnovation
+from mecanum_drive.odometry.ekf import (
+    IB,
+    STATE_DIM,
+    STATE_DIM_WITH_BIAS,
+    Backend,
+    PlanarEkf,
+    TwistInnovation,
+    transition,
+    transition_jacobian,
+)
 from mecanum_drive.odometry.encoders import EncoderEvent, EncoderTracker
 
 #: ROS nav_msgs/Odometry covariance order: (x, y, z, roll, pitch, yaw) and (vx, vy, vz, wx, wy,
@@ -73,6 +84,13 @@ _ACCEL_TIME_CONSTANT_S = 0.05
 _LATE_PERIODS = 2.5
 #: Consecutive clean four-wheel updates after which a suspected slipping wheel is cleared.
 _SUSPECT_CLEAR_UPDATES = 50
+#: Variance added to the wheels' yaw rate while the IMU wins on it, (rad/s)^2: no information.
+_YAW_DEWEIGHT_VAR = 1e4
+#: Cap of the gyro-bias variance, (rad/s)^2.
+_BIAS_CAP = 1.0
+#: Two consecutive IMU rates differing by more than this many sigma (plus the largest yaw
+#: acceleration over their interval) are not self-consistent (docs, rule I1).
+_IMU_JUMP_SIGMA = 4.0
 
 
 _Vec4 = tuple[float, float, float, float]
@@ -90,12 +108,20 @@ class WheelSample(NamedTuple):
 
     :param position_counts: raw encoder position, int32 counts of the motor encoder (wraps).
     :param velocity_radps: the board's reported wheel speed, rad/s (not fused, see module).
-    :param stamp_s: the sample's timestamp, s.
+    :param stamp_s: the sample's timestamp, s (host time base: orders samples, times the
+        measurement).
+    :param board_time_s: the board's own clock at the sample, s (one time base per board), or
+        None: differences of it are the measurement interval (docs N4).
     """
 
     position_counts: int
     velocity_radps: float
     stamp_s: float
+    board_time_s: float | None = None
+
+
+#: What :meth:`Odometry.update` accepts per wheel: the feedback triple, or with the board time.
+SampleInput = tuple[int, float, float] | tuple[int, float, float, float | None] | WheelSample
 
 
 class UpdateOutcome(enum.Enum):
@@ -106,6 +132,22 @@ class UpdateOutcome(enum.Enum):
     EXCLUDED_WHEEL = "excluded_wheel"  # fused from three wheels, the slipping one left out
     DOWNWEIGHTED = "downweighted"  # fused with an inflated covariance
     REJECTED = "rejected"  # not fused; the pose was predicted with the held twist
+
+
+class PoseOutcome(enum.Enum):
+    """What :meth:`Odometry.add_pose` did with an absolute pose (every refusal has its reason)."""
+
+    ACCEPTED = "accepted"
+    NOT_INITIALIZED = "not_initialized"  # no wheel samples yet
+    NON_FINITE = "non_finite"  # stamp or pose not a finite number
+    COVARIANCE = "covariance"  # not a symmetric positive definite 3 x 3
+    FUTURE = "future"  # stamped after the latest update's now_s (plus 50 ms)
+    TOO_OLD = "too_old"  # older than odometry.pose_history_s
+    INNOVATION = "innovation"  # failed odometry.pose_gate_chi2
+
+
+#: The refusals, in the order of :attr:`OdometryCounters.pose_rejections`.
+POSE_REJECTIONS = tuple(o for o in PoseOutcome if o is not PoseOutcome.ACCEPTED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +171,13 @@ class OdometryCounters:
     imu_rejected: int = 0
     covariance_clamps: int = 0
     numerical_faults: int = 0
+    imu_overrides: int = 0
+    poses_accepted: int = 0
+    pose_rejections: tuple[int, ...] = (0,) * len(POSE_REJECTIONS)
+
+    def rejections_of(self, reason: PoseOutcome) -> int:
+        """How often an absolute pose was refused for ``reason``."""
+        return self.pose_rejections[POSE_REJECTIONS.index(reason)]
 
     def exclusions_of(self, wheel: Wheel) -> int:
         """How often ``wheel`` was excluded as slipping."""
@@ -150,6 +199,8 @@ class OdometrySnapshot:
     :param counters: see :class:`OdometryCounters`.
     :param suspected_slip_wheel: the wheel currently excluded as slipping, if any.
     :param initialized: False until the first wheel samples arrived.
+    :param gyro_bias_radps: the estimated gyro yaw-rate bias, rad/s (None without an IMU).
+    :param imu_yaw_override: True while the IMU wins on yaw rate (docs, rule I2).
     """
 
     stamp_s: float
@@ -162,12 +213,89 @@ class OdometrySnapshot:
     counters: OdometryCounters
     suspected_slip_wheel: Wheel | None
     initialized: bool
+    gyro_bias_radps: float | None = None
+    imu_yaw_override: bool = False
 
     @property
     def orientation_quaternion(self) -> tuple[float, float, float, float]:
         """The heading as a quaternion ``(x, y, z, w)`` (rotation about z)."""
         half = 0.5 * self.pose.theta
         return (0.0, 0.0, math.sin(half), math.cos(half))
+
+
+@dataclass(slots=True)
+class _Memory:
+    """What a filter step changes besides ``x`` and ``P``: saved and restored with them, so a
+    replay from the history (an older pose, the IMU taking over) repeats the steps exactly."""
+
+    time_s: float | None = None
+    accel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    twist_lp: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    twist_last: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    consecutive_rejections: int = 0
+    imu_consecutive_rejections: int = 0
+    suspect: int | None = None
+    clean_updates: int = 0
+    last_slip_d2: float = 0.0
+    last_slip: float = 0.0
+    last_innovation_d2: float = 0.0
+    accepted: int = 0
+    downweighted: int = 0
+    rejected: int = 0
+    exclusions: tuple[int, int, int, int] = (0, 0, 0, 0)
+    three_wheel: int = 0
+    imu_accepted: int = 0
+    imu_rejected: int = 0
+    faults: int = 0
+    clamps: int = 0
+    # The IMU's decision rule (docs I1-I3).
+    imu_override: bool = False
+    imu_overrides: int = 0
+    imu_disagree: int = 0
+    imu_agree: int = 0
+    imu_window_start_s: float = 0.0
+    last_imu_s: float | None = None
+    last_imu_radps: float = 0.0
+    last_imu_var: float = 0.0
+    wheel_wz: float | None = None
+    wheel_wz_var: float = 0.0
+
+
+_Saved = tuple[FloatArray, FloatArray, _Memory]
+
+
+@dataclass(frozen=True, slots=True)
+class _WheelEvent:
+    omega: tuple[float, float, float, float]
+    var: tuple[float, float, float, float]
+    missing: int | None
+    t_meas: float
+
+
+@dataclass(frozen=True, slots=True)
+class _ImuEvent:
+    stamp_s: float
+    yaw_rate_radps: float
+    variance: float
+
+
+@dataclass(frozen=True, slots=True)
+class _PoseEvent:
+    stamp_s: float
+    pose: tuple[float, float, float]
+    covariance: FloatArray
+
+
+_Event = _WheelEvent | _ImuEvent | _PoseEvent
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    """One step in the history: when it applies, what it was, the state just before it."""
+
+    stamp_s: float
+    event: _Event
+    saved: _Saved
 
 
 class Odometry:
@@ -180,6 +308,9 @@ class Odometry:
         delta over a longer interval).
     :param backend: which code runs the EKF's twist update
         (:class:`mecanum_drive.odometry.ekf.PlanarEkf`).
+    :param imu_present: an IMU is on the bus (``firmware.imu_period_s`` set): the state grows
+        the gyro's yaw-rate bias.  Without it the state stays six long and a yaw rate handed to
+        :meth:`update_yaw_rate` is taken as unbiased.
     :raises ConfigError: inconsistent gates.
     """
 
@@ -191,6 +322,7 @@ class Odometry:
         feedback_period_s: float,
         *,
         backend: Backend = "numpy",
+        imu_present: bool = False,
     ) -> None:
         if kinematics.names != tuple(w.value for w in WHEEL_ORDER):
             raise ValueError(f"kinematics must be the four-wheel layout, got {kinematics.names}")
@@ -242,37 +374,35 @@ class Odometry:
         self._null = tuple((proj[:, k] / math.sqrt(proj[k, k])).tolist())
         self._floor = config.twist_variance_floor
 
+        initial: tuple[float, ...] = (_INITIAL_POSE_VARIANCE,) * 3 + (_INITIAL_TWIST_VARIANCE,) * 3
+        caps: tuple[float, ...] = _COVARIANCE_CAPS
+        if imu_present:
+            initial += (config.gyro_bias_initial_radps**2,)
+            caps += (_BIAS_CAP,)
         self._ekf = PlanarEkf(
-            (_INITIAL_POSE_VARIANCE,) * 3 + (_INITIAL_TWIST_VARIANCE,) * 3,
-            _COVARIANCE_CAPS,
+            initial,
+            caps,
             backend=backend,
+            dim=STATE_DIM_WITH_BIAS if imu_present else STATE_DIM,
         )
-        self._time_s: float | None = None
+        self._mem = _Memory()
         self._pend_has = [False] * 4
         self._pend_delta = [0.0] * 4
+        self._pend_dt = [0.0] * 4
         self._pend_start = [0.0] * 4
         self._pend_end = [0.0] * 4
-        self._accel = [0.0, 0.0, 0.0]
-        self._twist_lp = [0.0, 0.0, 0.0]
-        self._twist_last = (0.0, 0.0, 0.0)
-        self._consecutive_rejections = 0
-        self._imu_consecutive_rejections = 0
-        self._suspect: int | None = None
-        self._clean_updates = 0
-        self._last_slip_d2 = 0.0
-        self._last_slip = 0.0
-        self._last_innovation_d2 = 0.0
-        # Counters.
-        self._accepted = 0
-        self._downweighted = 0
-        self._rejected = 0
-        self._exclusions = [0, 0, 0, 0]
-        self._three_wheel = 0
+        self._now_s = -math.inf
+        self._history: deque[_Entry] = deque()
+        self._replaying = False
+        # Set when the IMU took over inside _apply_imu (the step is then recorded already).
+        self._take_over_pending = False
+        self._last_saved: _Saved = self._save()  # the state before the latest step
+        self._present: _Saved = self._last_saved  # the state before a pose's roll-back
+        # Counters of the inputs (not rolled back by a replay).
         self._future = 0
-        self._imu_accepted = 0
-        self._imu_rejected = 0
-        self._faults = 0
         self._expired = 0
+        self._poses_accepted = 0
+        self._pose_rejections = [0] * len(POSE_REJECTIONS)
 
     @classmethod
     def from_config(cls, config: RobotConfig, *, backend: Backend = "numpy") -> Odometry:
@@ -283,6 +413,7 @@ class Odometry:
             config.odometry,
             config.firmware.feedback_period_s,
             backend=backend,
+            imu_present=config.firmware.imu_period_s is not None,
         )
 
     # ------------------------------------------------------------------------- properties
@@ -290,12 +421,12 @@ class Odometry:
     @property
     def initialized(self) -> bool:
         """True once the first wheel samples set the filter's time."""
-        return self._time_s is not None
+        return self._mem.time_s is not None
 
     @property
     def time_s(self) -> float | None:
         """Time the estimate refers to (the latest measurement), s; None before the first."""
-        return self._time_s
+        return self._mem.time_s
 
     @property
     def pose(self) -> Pose2D:
@@ -309,13 +440,23 @@ class Odometry:
 
     @property
     def state(self) -> FloatArray:
-        """The state (x, y, theta, vx, vy, wz), a read-only view."""
+        """The state (x, y, theta, vx, vy, wz[, gyro bias]), a read-only view."""
         return self._ekf.x
 
     @property
     def covariance(self) -> FloatArray:
-        """The 6 x 6 state covariance, a read-only view."""
+        """The 6 x 6 (7 x 7 with the gyro bias) state covariance, a read-only view."""
         return self._ekf.p
+
+    @property
+    def gyro_bias_radps(self) -> float | None:
+        """The estimated gyro yaw-rate bias, rad/s; None without an IMU."""
+        return self._ekf.gyro_bias_radps
+
+    @property
+    def imu_yaw_override(self) -> bool:
+        """True while the IMU wins on yaw rate (docs, rule I2)."""
+        return self._mem.imu_override
 
     @property
     def kinematics(self) -> MecanumKinematics:
@@ -330,90 +471,94 @@ class Odometry:
     @property
     def last_slip_d2(self) -> float:
         """Chi-square (1 dof) of the latest four-wheel kinematic slip residual."""
-        return self._last_slip_d2
+        return self._mem.last_slip_d2
 
     @property
     def last_slip_residual(self) -> FloatArray:
         """The latest four-wheel slip residual, rad/s per wheel (``n n^T omega``, which is
         :meth:`MecanumKinematics.slip_residual_vector` of the measured wheel rates)."""
-        return np.array(self._null) * self._last_slip
+        return np.array(self._null) * self._mem.last_slip
 
     @property
     def last_innovation_d2(self) -> float:
         """Chi-square (3 dof) of the latest fused or refused twist innovation."""
-        return self._last_innovation_d2
+        return self._mem.last_innovation_d2
 
     @property
     def counters(self) -> OdometryCounters:
         """The lifetime counters."""
         trackers = self._trackers
+        mem = self._mem
         return OdometryCounters(
-            updates_accepted=self._accepted,
-            updates_downweighted=self._downweighted,
-            updates_rejected=self._rejected,
-            wheel_exclusions=(
-                self._exclusions[0],
-                self._exclusions[1],
-                self._exclusions[2],
-                self._exclusions[3],
-            ),
-            three_wheel_updates=self._three_wheel,
+            updates_accepted=mem.accepted,
+            updates_downweighted=mem.downweighted,
+            updates_rejected=mem.rejected,
+            wheel_exclusions=mem.exclusions,
+            three_wheel_updates=mem.three_wheel,
             expired_deltas=self._expired,
             encoder_resyncs=sum(t.jump_resyncs for t in trackers),
             encoder_gaps=sum(t.gap_resyncs for t in trackers),
             ignored_samples=self._future + sum(t.ignored_samples for t in trackers),
-            imu_accepted=self._imu_accepted,
-            imu_rejected=self._imu_rejected,
+            imu_accepted=mem.imu_accepted,
+            imu_rejected=mem.imu_rejected,
             covariance_clamps=self._ekf.clamps,
-            numerical_faults=self._faults,
+            numerical_faults=mem.faults,
+            imu_overrides=mem.imu_overrides,
+            poses_accepted=self._poses_accepted,
+            pose_rejections=tuple(self._pose_rejections),
         )
 
     @property
     def suspected_slip_wheel(self) -> Wheel | None:
         """The wheel currently excluded as slipping, if any."""
-        return None if self._suspect is None else WHEEL_ORDER[self._suspect]
+        suspect = self._mem.suspect
+        return None if suspect is None else WHEEL_ORDER[suspect]
 
     # ------------------------------------------------------------------------- API
 
-    def update(
-        self, now_s: float, samples: Mapping[Wheel, tuple[int, float, float] | None]
-    ) -> UpdateOutcome:
+    def update(self, now_s: float, samples: Mapping[Wheel, SampleInput | None]) -> UpdateOutcome:
         """Feed the cycle's latest wheel feedback; fuse a twist measurement when one is ready.
 
         :param now_s: the loop's current time, s (same time base as the samples' stamps).
-        :param samples: per wheel ``(position_counts, velocity_radps, stamp_s)`` (for example a
-            :class:`WheelSample`), or None when that wheel has nothing new.
+        :param samples: per wheel ``(position_counts, velocity_radps, stamp_s)``, optionally
+            with the board's own sample time as a fourth entry (a :class:`WheelSample`), or
+            None when that wheel has nothing new.
         """
+        self._now_s = max(self._now_s, now_s)
         first_stamps: list[float] = []
         limit_s = now_s + _FUTURE_TOLERANCE_S
         for i, wheel in enumerate(WHEEL_ORDER):
             sample = samples.get(wheel)
             if sample is None:
                 continue
-            counts, _velocity, stamp_s = sample
+            counts = sample[0]
+            stamp_s = sample[2]
+            board_s = sample[3] if len(sample) > 3 else None
             if not stamp_s <= limit_s:  # also catches NaN
                 self._future += 1
                 continue
             tracker = self._trackers[i]
             previous_s = tracker.last_stamp_s
-            delta_rad = tracker.advance(counts, stamp_s)
+            delta_rad = tracker.advance(counts, stamp_s, board_s)
             if delta_rad is None:
                 event = tracker.last_event
                 if event is EncoderEvent.RESYNC_JUMP or event is EncoderEvent.RESYNC_GAP:
                     self._pend_has[i] = False  # its rotation in the gap is unknown
-                elif event is EncoderEvent.PRIMED and self._time_s is None:
+                elif event is EncoderEvent.PRIMED and self._mem.time_s is None:
                     first_stamps.append(stamp_s)
                 continue
             if self._pend_has[i]:
                 self._pend_delta[i] += delta_rad
+                self._pend_dt[i] += tracker.last_interval_s
             else:
                 self._pend_has[i] = True
                 self._pend_delta[i] = delta_rad
+                self._pend_dt[i] = tracker.last_interval_s
                 self._pend_start[i] = previous_s
             self._pend_end[i] = stamp_s
-        if self._time_s is None:
+        if self._mem.time_s is None:
             if first_stamps:
-                self._time_s = sum(first_stamps) / len(first_stamps)
+                self._mem.time_s = sum(first_stamps) / len(first_stamps)
             return UpdateOutcome.NO_MEASUREMENT
         if not self._measurement_ready():
             return UpdateOutcome.NO_MEASUREMENT
@@ -424,40 +569,67 @@ class Odometry:
     ) -> bool:
         """Fuse an IMU yaw rate (rad/s, CCW positive); returns False when it was not fused.
 
-        It measures the twist held since the latest wheel measurement.  A rate before the
-        filter started, older than ``max_sample_interval_s``, non-finite, or failing the
-        ``imu_gate_chi2`` test is refused and counted (after ``max_consecutive_rejections``
-        refusals in a row one is taken, so a diverged twist can recover).
+        It measures the twist held since the latest wheel measurement (plus the gyro bias, when
+        the state has one).  A rate before the filter started, older than
+        ``max_sample_interval_s``, non-finite, or failing the ``imu_gate_chi2`` test is refused
+        and counted (after ``max_consecutive_rejections`` refusals in a row one is taken, so a
+        diverged twist can recover).  While the IMU wins on yaw rate (docs, rules I1-I3) a
+        self-consistent rate is not gated against the wheels' prior.
 
         :param variance_radps2: the rate's variance, (rad/s)^2; default
             ``imu_yaw_rate_noise_radps^2``.
         """
         cfg = self._cfg
         var = cfg.imu_yaw_rate_noise_radps**2 if variance_radps2 is None else variance_radps2
+        mem = self._mem
         if (
-            self._time_s is None
+            mem.time_s is None
             or not math.isfinite(yaw_rate_radps)
             or not (math.isfinite(var) and var > 0.0)
-            or not stamp_s >= self._time_s - cfg.max_sample_interval_s
+            or not stamp_s >= mem.time_s - cfg.max_sample_interval_s
         ):
-            self._imu_rejected += 1
+            mem.imu_rejected += 1
             return False
-        d2 = self._ekf.yaw_rate_d2(yaw_rate_radps, var)
-        if d2 > cfg.imu_gate_chi2:
-            self._imu_consecutive_rejections += 1
-            if self._imu_consecutive_rejections <= cfg.max_consecutive_rejections:
-                self._imu_rejected += 1
-                return False
-            var *= d2 / cfg.imu_gate_chi2
-        saved = self._save()
-        self._ekf.update_yaw_rate(yaw_rate_radps, var)
-        if not self._ekf.is_finite():
-            self._restore(saved)
-            self._imu_rejected += 1
-            return False
-        self._imu_consecutive_rejections = 0
-        self._imu_accepted += 1
-        return True
+        return self._step(_ImuEvent(stamp_s, yaw_rate_radps, var)) is True
+
+    def add_pose(
+        self,
+        stamp_s: float,
+        pose: Pose2D,
+        covariance: Sequence[float] | Sequence[Sequence[float]] | FloatArray,
+    ) -> PoseOutcome:
+        """Fuse an absolute pose of ``child_frame_id`` in ``frame_id`` at the time it was taken.
+
+        The filter rolls back to ``stamp_s`` in its history (``pose_history_s``), fuses the
+        pose there and re-applies the later wheel, IMU and pose measurements (docs, P1-P4).
+
+        :param stamp_s: when the pose was measured, s, on the time base of ``now_s``.
+        :param pose: x, y (m) and heading (rad).
+        :param covariance: its 3 x 3 covariance over (x, y, theta), nested or 9 floats
+            row-major, m^2 and rad^2.
+        :returns: :attr:`PoseOutcome.ACCEPTED` or the reason it was refused (counted).
+        """
+        outcome = self._check_pose(stamp_s, pose, covariance)
+        if isinstance(outcome, PoseOutcome):
+            return self._count_pose(outcome)
+        event, index = outcome
+        if index is None:
+            result = self._apply_pose(event)
+            if result is PoseOutcome.ACCEPTED:
+                self._record(event, self._last_saved)
+            return self._count_pose(result)
+        entries = list(self._history)
+        saved = entries[index].saved
+        self._restore(saved)
+        result = self._apply_pose(event)
+        if result is not PoseOutcome.ACCEPTED:
+            # Nothing changed but the restore: put the state back as it was.
+            self._restore(self._last_entry_state())
+            return self._count_pose(result)
+        self._truncate_history(index)
+        self._record(event, self._last_saved)
+        self._replay(entries[index:])
+        return self._count_pose(result)
 
     def snapshot(self) -> OdometrySnapshot:
         """The current estimate, with both covariances in the nav_msgs/Odometry layout."""
@@ -473,8 +645,9 @@ class Odometry:
                     cov[6 * ri + rj] = row[sj]
             for k in _ROS_UNUSED_AXES:
                 cov[7 * k] = unused
+        time_s = self._mem.time_s
         return OdometrySnapshot(
-            stamp_s=self._time_s if self._time_s is not None else 0.0,
+            stamp_s=time_s if time_s is not None else 0.0,
             frame_id=self._cfg.frame_id,
             child_frame_id=self._cfg.child_frame_id,
             pose=ekf.pose,
@@ -483,16 +656,20 @@ class Odometry:
             twist_covariance=tuple(twist_cov),
             counters=self.counters,
             suspected_slip_wheel=self.suspected_slip_wheel,
-            initialized=self._time_s is not None,
+            initialized=time_s is not None,
+            gyro_bias_radps=ekf.gyro_bias_radps,
+            imu_yaw_override=self._mem.imu_override,
         )
 
     def reset(self, pose: Pose2D | None = None) -> None:
         """Re-anchor the pose (default: the odom origin) with a tiny variance.
 
         The twist, its covariance, the encoder references and the counters are kept, so the
-        next update continues from the robot's current motion.
+        next update continues from the robot's current motion.  The history is dropped: a pose
+        taken before the reset refers to the old anchor (it is refused as too old).
         """
         self._ekf.set_pose(pose or Pose2D.origin(), (_INITIAL_POSE_VARIANCE,) * 3)
+        self._history.clear()
 
     # ------------------------------------------------------------------------- internals
 
@@ -523,7 +700,7 @@ class Odometry:
         return newest - self._trackers[missing].last_stamp_s > _LATE_PERIODS * self._period_s
 
     def _wheel_measurement(self) -> UpdateOutcome:
-        """Form the twist measurement from the pending deltas, gate it, update, then predict."""
+        """Form the wheel measurement from the pending displacements and apply it (M1-M2)."""
         omega_l = [0.0] * 4
         var_l = [0.0] * 4
         missing: int | None = None
@@ -534,7 +711,8 @@ class Odometry:
                 missing = i
                 continue
             self._pend_has[i] = False
-            dt_i = self._pend_end[i] - self._pend_start[i]
+            # N4/M1: the displacement over the board's own interval (host stamps without one).
+            dt_i = self._pend_dt[i]
             rate = self._pend_delta[i] / dt_i
             omega_l[i] = rate
             # Docs M2: contact noise (white over the interval), quantization, stamp noise.
@@ -543,25 +721,176 @@ class Odometry:
             ) / (dt_i * dt_i)
             end_sum += self._pend_end[i]
             used += 1
-        assert self._time_s is not None
-        t_meas = end_sum / used
-        dt_s = t_meas - self._time_s
+        event = _WheelEvent(
+            (omega_l[0], omega_l[1], omega_l[2], omega_l[3]),
+            (var_l[0], var_l[1], var_l[2], var_l[3]),
+            missing,
+            end_sum / used,
+        )
+        outcome = self._step(event)
+        assert isinstance(outcome, UpdateOutcome)
+        return outcome
 
+    # ---- one step, its history and the replay
+
+    def _step(self, event: _WheelEvent | _ImuEvent) -> UpdateOutcome | bool:
+        """Apply a wheel or IMU measurement and keep it in the history."""
+        if isinstance(event, _WheelEvent):
+            result: UpdateOutcome | bool = self._apply_wheel(event)
+        else:
+            result = self._apply_imu(event)
+            if self._take_over_pending:
+                self._take_over_pending = False
+                return True
+        self._record(event, self._last_saved)
+        return result
+
+    def _record(self, event: _Event, saved: _Saved) -> None:
+        """Append a step to the history and drop what is older than ``pose_history_s``."""
+        history_s = self._cfg.pose_history_s
+        if history_s <= 0.0:
+            return
+        history = self._history
+        history.append(_Entry(_event_stamp(event), event, saved))
+        horizon = max(self._now_s, history[-1].stamp_s) - history_s
+        # Keep the entry just before the horizon: its successor's saved state is needed.
+        while len(history) > 2 and history[1].stamp_s < horizon:
+            history.popleft()
+
+    def _truncate_history(self, index: int) -> None:
+        """Drop the history from ``index`` on (it is about to be re-applied)."""
+        while len(self._history) > index:
+            self._history.pop()
+
+    def _replay(self, entries: Sequence[_Entry]) -> None:
+        """Re-apply ``entries`` (in order) on the current state, recording them again."""
+        self._replaying = True
+        try:
+            for entry in entries:
+                event = entry.event
+                if isinstance(event, _PoseEvent):
+                    if self._apply_pose(event) is PoseOutcome.ACCEPTED:
+                        self._record(event, self._last_saved)
+                else:
+                    self._step(event)
+        finally:
+            self._replaying = False
+
+    def _last_entry_state(self) -> _Saved:
+        """The state as it was before the pose's restore (the saved copy of the present)."""
+        return self._present
+
+    def _check_pose(
+        self,
+        stamp_s: float,
+        pose: Pose2D,
+        covariance: Sequence[float] | Sequence[Sequence[float]] | FloatArray,
+    ) -> PoseOutcome | tuple[_PoseEvent, int | None]:
+        """Validate an absolute pose (P1) and find where in the history it belongs."""
+        if not all(math.isfinite(v) for v in (stamp_s, pose.x, pose.y, pose.theta)):
+            return PoseOutcome.NON_FINITE
+        try:
+            cov = np.array(covariance, dtype=np.float64).reshape(3, 3)
+        except (TypeError, ValueError):
+            return PoseOutcome.COVARIANCE
+        if not np.isfinite(cov).all() or not _is_spd(cov):
+            return PoseOutcome.COVARIANCE
+        mem = self._mem
+        if mem.time_s is None:
+            return PoseOutcome.NOT_INITIALIZED
+        if stamp_s > self._now_s + _FUTURE_TOLERANCE_S:
+            return PoseOutcome.FUTURE
+        if stamp_s < self._now_s - self._cfg.pose_history_s:
+            return PoseOutcome.TOO_OLD
+        event = _PoseEvent(stamp_s, (pose.x, pose.y, pose.theta), cov)
+        # The first step after the pose's time: roll back to just before it.
+        index: int | None = None
+        for k, entry in enumerate(self._history):
+            if entry.stamp_s > stamp_s:
+                index = k
+                break
+        if index is None:
+            if stamp_s < mem.time_s:
+                return PoseOutcome.TOO_OLD  # no history (disabled, or just reset)
+            self._present = self._save()
+            self._last_saved = self._present
+            return event, None
+        before = self._history[index].saved
+        assert before[2].time_s is not None
+        if stamp_s < before[2].time_s:
+            return PoseOutcome.TOO_OLD
+        self._present = self._save()
+        return event, index
+
+    def _apply_pose(self, event: _PoseEvent) -> PoseOutcome:
+        """Fuse an absolute pose at its time (P2-P4), or refuse it at the gate."""
+        mem = self._mem
+        assert mem.time_s is not None
         saved = self._save()
-        omega: _Vec4 = (omega_l[0], omega_l[1], omega_l[2], omega_l[3])
-        var: _Vec4 = (var_l[0], var_l[1], var_l[2], var_l[3])
-        outcome = self._gate_and_update(omega, var, missing)
+        self._last_saved = saved
+        ekf = self._ekf
+        x = ekf.x
+        n = ekf.dim
+        dtau = event.stamp_s - mem.time_s
+        # P2: the pose at the measurement's time, predicted from the held twist.
+        predicted = transition(x[:STATE_DIM], dtau)
+        h = np.zeros((3, n))
+        h[:, :STATE_DIM] = transition_jacobian(x[:STATE_DIM], dtau)[:3, :]
+        px, py, pth = event.pose
+        y = np.array(
+            (
+                px - float(predicted[0]),
+                py - float(predicted[1]),
+                wrap_angle(pth - float(predicted[2])),
+            )
+        )
+        # P3: the innovation gate.
+        s_cov = h @ ekf.p @ h.T + event.covariance
+        try:
+            d2 = float(y @ np.linalg.solve(s_cov, y))
+        except np.linalg.LinAlgError:
+            return PoseOutcome.COVARIANCE
+        if not d2 <= self._cfg.pose_gate_chi2:
+            return PoseOutcome.INNOVATION
+        ekf.update_linear(y, h, event.covariance)
+        if not ekf.is_finite():
+            self._restore(saved)
+            mem.faults += 1
+            return PoseOutcome.COVARIANCE
+        return PoseOutcome.ACCEPTED
+
+    def _count_pose(self, outcome: PoseOutcome) -> PoseOutcome:
+        if outcome is PoseOutcome.ACCEPTED:
+            self._poses_accepted += 1
+        else:
+            self._pose_rejections[POSE_REJECTIONS.index(outcome)] += 1
+        return outcome
+
+    # ---- the wheel measurement
+
+    def _apply_wheel(self, event: _WheelEvent) -> UpdateOutcome:
+        """Gate the wheel measurement, update the twist, then predict over its interval."""
+        mem = self._mem
+        assert mem.time_s is not None
+        dt_s = event.t_meas - mem.time_s
+        saved = self._save()
+        self._last_saved = saved
+        outcome = self._gate_and_update(event.omega, event.var, event.missing)
         if dt_s > 0.0:
             self._track_acceleration(dt_s)
             self._ekf.predict(dt_s, self._process_noise(dt_s))
-            self._time_s = t_meas
+            mem.time_s = event.t_meas
         if not self._ekf.is_finite():
             self._restore(saved)
-            self._faults += 1
+            self._mem.faults += 1
         return outcome
 
-    def _measure(self, m: _Rows, omega: _Vec4, var: _Vec4) -> TwistInnovation:
+    def _measure(
+        self, m: _Rows, omega: _Vec4, var: _Vec4, yaw_extra: float = 0.0
+    ) -> TwistInnovation:
         """Twist ``z = M omega`` with ``R = M diag(var) M^T + floor`` against the prior (M1).
+
+        :param yaw_extra: added to R's yaw-rate variance (the IMU winning on it, rule I2).
 
         Plain floats: for 3 x 4 matrices that is cheaper than a dozen small numpy calls.
         """
@@ -582,13 +911,26 @@ class Odometry:
             av0 * c0 + av1 * c1 + av2 * c2 + av3 * c3,
             bv0 * b0 + bv1 * b1 + bv2 * b2 + bv3 * b3 + floor,
             bv0 * c0 + bv1 * c1 + bv2 * c2 + bv3 * c3,
-            c0 * c0 * v0 + c1 * c1 * v1 + c2 * c2 * v2 + c3 * c3 * v3 + floor,
+            c0 * c0 * v0 + c1 * c1 * v1 + c2 * c2 * v2 + c3 * c3 * v3 + floor + yaw_extra,
         )
         return self._ekf.twist_innovation(z, r)
+
+    def _imu_yaw(self) -> tuple[float, float] | None:
+        """The latest IMU yaw rate, bias removed, and its variance, if it is recent."""
+        mem = self._mem
+        if mem.last_imu_s is None or mem.time_s is None:
+            return None
+        if mem.time_s - mem.last_imu_s > _LATE_PERIODS * self._period_s:
+            return None
+        bias = self._ekf.gyro_bias_radps
+        if bias is None:
+            return mem.last_imu_radps, mem.last_imu_var
+        return mem.last_imu_radps - bias, mem.last_imu_var + float(self._ekf.p[IB, IB])
 
     def _gate_and_update(self, omega: _Vec4, var: _Vec4, missing: int | None) -> UpdateOutcome:
         """The slip and innovation gates (docs, "Gating") and the update they allow."""
         cfg = self._cfg
+        mem = self._mem
         slip = False
         if missing is None:
             # The slip residual (I - T T+) omega of MecanumKinematics.slip_residual_vector is
@@ -596,56 +938,171 @@ class Odometry:
             n0, n1, n2, n3 = self._null
             w0, w1, w2, w3 = omega
             s = n0 * w0 + n1 * w1 + n2 * w2 + n3 * w3
-            self._last_slip = s
+            mem.last_slip = s
             v0, v1, v2, v3 = var
             s_var = n0 * n0 * v0 + n1 * n1 * v1 + n2 * n2 * v2 + n3 * n3 * v3
-            self._last_slip_d2 = s * s / s_var
-            slip = self._last_slip_d2 > cfg.slip_gate_chi2
-            innov = self._measure(self._m_full, omega, var)
+            mem.last_slip_d2 = s * s / s_var
+            slip = mem.last_slip_d2 > cfg.slip_gate_chi2
+            m = self._m_full
         else:
-            self._three_wheel += 1
-            innov = self._measure(self._m_excl[missing], omega, var)
+            mem.three_wheel += 1
+            m = self._m_excl[missing]
 
         excluded: int | None = None
         if slip:
-            # Re-solve with each wheel left out; the three others determine the twist.  The one
-            # closest to the prior (which holds the IMU's yaw rate, when fused) is the slipper.
-            best = innov
+            # G2: re-solve with each wheel left out; the three others determine the twist.  The
+            # one closest to the prior wins, and with a recent IMU rate the one whose yaw rate
+            # agrees with it (rule I3): the wheel whose exclusion makes the rest agree.
+            imu = self._imu_yaw()
+            best_score = math.inf
             for i in range(4):
                 cand = self._measure(self._m_excl[i], omega, var)
-                if excluded is None or cand.d2 < best.d2:
-                    best, excluded = cand, i
-            innov = best
+                score = cand.d2
+                if imu is not None:
+                    e = cand.z[2] - imu[0]
+                    score += e * e / (cand.r[5] + imu[1])
+                if excluded is None or score < best_score:
+                    best_score, excluded, m = score, i, self._m_excl[i]
             assert excluded is not None
-            self._exclusions[excluded] += 1
-            self._suspect = excluded
-            self._clean_updates = 0
+            exclusions = list(mem.exclusions)
+            exclusions[excluded] += 1
+            mem.exclusions = (exclusions[0], exclusions[1], exclusions[2], exclusions[3])
+            mem.suspect = excluded
+            mem.clean_updates = 0
         elif missing is None:
-            self._clean_updates += 1
-            if self._clean_updates >= _SUSPECT_CLEAR_UPDATES:
-                self._suspect = None
-        self._last_innovation_d2 = innov.d2
+            mem.clean_updates += 1
+            if mem.clean_updates >= _SUSPECT_CLEAR_UPDATES:
+                mem.suspect = None
+        innov = self._measure(m, omega, var)
+        # What the wheels say about the yaw rate, for the IMU's decision rule (I2).
+        mem.wheel_wz = innov.z[2]
+        mem.wheel_wz_var = innov.r[5]
+        if mem.imu_override:
+            innov = self._measure(m, omega, var, _YAW_DEWEIGHT_VAR)
+        mem.last_innovation_d2 = innov.d2
 
         if innov.d2 <= cfg.innovation_gate_chi2:
             self._ekf.update_twist(innov)
-            self._consecutive_rejections = 0
-            self._accepted += 1
+            mem.consecutive_rejections = 0
+            mem.accepted += 1
             return UpdateOutcome.ACCEPTED if excluded is None else UpdateOutcome.EXCLUDED_WHEEL
         # A three-wheel measurement through the wheel that was just slipping has nothing left
         # to check it with: refuse it rather than let it pull the twist.
-        through_suspect = missing is not None and self._suspect not in (None, missing)
+        through_suspect = missing is not None and mem.suspect not in (None, missing)
         moderate = innov.d2 <= cfg.reject_gate_chi2 and not through_suspect
         if (
-            moderate or self._consecutive_rejections >= cfg.max_consecutive_rejections
+            moderate or mem.consecutive_rejections >= cfg.max_consecutive_rejections
         ) and math.isfinite(innov.d2):
             # Inflating R by d2/gate brings the innovation back onto the gate (docs G3).
             self._ekf.update_twist(innov, innov.d2 / cfg.innovation_gate_chi2)
-            self._consecutive_rejections = 0
-            self._downweighted += 1
+            mem.consecutive_rejections = 0
+            mem.downweighted += 1
             return UpdateOutcome.DOWNWEIGHTED
-        self._consecutive_rejections += 1
-        self._rejected += 1
+        mem.consecutive_rejections += 1
+        mem.rejected += 1
         return UpdateOutcome.REJECTED
+
+    # ---- the IMU
+
+    def _apply_imu(self, event: _ImuEvent) -> bool:
+        """The IMU's decision rule (I1-I3) and gate (G4), then the yaw-rate update (E7)."""
+        cfg = self._cfg
+        mem = self._mem
+        saved = self._save()
+        self._last_saved = saved
+        rate = event.yaw_rate_radps
+        var = event.variance
+        # I1: self-consistency with the previous IMU rate (no jump its noise and the largest
+        # yaw acceleration cannot explain, no gap).
+        consistent = False
+        if mem.last_imu_s is not None:
+            gap_s = event.stamp_s - mem.last_imu_s
+            consistent = (
+                0.0 < gap_s <= cfg.max_sample_interval_s
+                and abs(rate - mem.last_imu_radps)
+                <= _IMU_JUMP_SIGMA * math.sqrt(2.0 * var) + cfg.imu_max_yaw_accel_radps2 * gap_s
+            )
+        mem.last_imu_s = event.stamp_s
+        mem.last_imu_radps = rate
+        mem.last_imu_var = var
+        # I2: sensor against sensor, the bias-corrected gyro against the wheels' yaw rate.
+        disagree = False
+        if mem.wheel_wz is not None:
+            bias = self._ekf.gyro_bias_radps
+            p_bb = 0.0 if bias is None else float(self._ekf.p[IB, IB])
+            e = rate - (bias or 0.0) - mem.wheel_wz
+            disagree = e * e > cfg.imu_gate_chi2 * (var + mem.wheel_wz_var + p_bb)
+            if disagree and consistent:
+                if mem.imu_disagree == 0:
+                    mem.imu_window_start_s = event.stamp_s
+                mem.imu_disagree += 1
+            else:
+                mem.imu_disagree = 0
+            mem.imu_agree = 0 if disagree else mem.imu_agree + 1
+            n = cfg.imu_override_samples
+            if not mem.imu_override and mem.imu_disagree >= n:
+                self._take_over(event)
+                return True
+            if mem.imu_override and mem.imu_agree >= n:
+                mem.imu_override = False
+        if disagree and not mem.imu_override:
+            # The wheels say otherwise and the IMU has not won yet: fusing the rate now would
+            # put the disagreement into the bias (I2).  Refused, and counted towards the window.
+            mem.imu_rejected += 1
+            return False
+        if not (mem.imu_override and consistent):
+            d2 = self._ekf.yaw_rate_d2(rate, var)
+            if d2 > cfg.imu_gate_chi2:
+                mem.imu_consecutive_rejections += 1
+                if mem.imu_consecutive_rejections <= cfg.max_consecutive_rejections:
+                    mem.imu_rejected += 1
+                    return False
+                var *= d2 / cfg.imu_gate_chi2
+        # E7: the bias learns only from a rate the wheels confirm (not while the IMU overrides
+        # them, nor before the first wheel measurement).
+        freeze = mem.imu_override or mem.wheel_wz is None
+        self._ekf.update_yaw_rate(rate, var, freeze_bias=freeze)
+        if not self._ekf.is_finite():
+            self._restore(saved)
+            mem = self._mem
+            mem.imu_rejected += 1
+            return False
+        mem.imu_consecutive_rejections = 0
+        mem.imu_accepted += 1
+        return True
+
+    def _take_over(self, event: _ImuEvent) -> None:
+        """I2: the IMU wins on yaw rate from the start of its disagreement window.
+
+        With a history the filter rolls back to the window's first IMU rate and re-applies
+        everything since with the wheels' yaw rate de-weighted, so the heading lost while the
+        window filled is recovered; without one (or inside a replay) it switches here.
+        """
+        mem = self._mem
+        start_s = mem.imu_window_start_s
+        index: int | None = None
+        if not self._replaying:
+            for k, entry in enumerate(self._history):
+                if entry.stamp_s >= start_s:
+                    index = k
+                    break
+        if index is None:
+            mem.imu_override = True
+            mem.imu_overrides += 1
+            self._apply_imu(event)
+            self._record(event, self._last_saved)
+            self._take_over_pending = True
+            return
+        entries = list(self._history)[index:]
+        self._restore(entries[0].saved)
+        self._truncate_history(index)
+        self._mem.imu_override = True
+        self._mem.imu_overrides += 1
+        self._replay(entries)
+        self._step(event)
+        self._take_over_pending = True
+
+    # ---- process noise
 
     def _track_acceleration(self, dt_s: float) -> None:
         """Estimate the acceleration from a low-passed twist (scales Q, docs Q2).
@@ -653,25 +1110,21 @@ class Odometry:
         Differentiating the low-passed twist instead of the raw one keeps the measurement noise
         (about sigma_R / dt per step) out of the acceleration estimate.
         """
+        mem = self._mem
         vx, vy, wz = self._ekf.twist_values()
         alpha = dt_s / (_ACCEL_TIME_CONSTANT_S + dt_s)
-        lp = self._twist_lp
-        acc = self._accel
-        change_x = alpha * (vx - lp[0])
-        change_y = alpha * (vy - lp[1])
-        change_w = alpha * (wz - lp[2])
-        lp[0] += change_x
-        lp[1] += change_y
-        lp[2] += change_w
-        acc[0] = abs(change_x) / dt_s
-        acc[1] = abs(change_y) / dt_s
-        acc[2] = abs(change_w) / dt_s
-        self._twist_last = (vx, vy, wz)
+        lp0, lp1, lp2 = mem.twist_lp
+        change_x = alpha * (vx - lp0)
+        change_y = alpha * (vy - lp1)
+        change_w = alpha * (wz - lp2)
+        mem.twist_lp = (lp0 + change_x, lp1 + change_y, lp2 + change_w)
+        mem.accel = (abs(change_x) / dt_s, abs(change_y) / dt_s, abs(change_w) / dt_s)
+        mem.twist_last = (vx, vy, wz)
 
-    def _process_noise(self, dt_s: float) -> tuple[float, float, float, float, float, float]:
-        """The six process-noise variances over ``dt_s`` (docs Q1-Q2); never zero."""
+    def _process_noise(self, dt_s: float) -> tuple[float, ...]:
+        """The process-noise variances over ``dt_s`` (docs Q1-Q3); never zero."""
         cfg = self._cfg
-        vx, vy, wz = self._twist_last
+        vx, vy, wz = self._mem.twist_last
         speed = math.hypot(vx, vy)
         turn = abs(wz)
         q_pos = (cfg.position_noise_floor_m**2 + cfg.position_noise_per_sqrt_m**2 * speed) * dt_s
@@ -682,15 +1135,39 @@ class Odometry:
         ) * dt_s
         # The twist may change by gain * |a| * dt in this interval on top of the random walk.
         g_dt = cfg.accel_noise_gain * dt_s
-        acc = self._accel
+        acc = self._mem.accel
         q_lin = cfg.linear_accel_noise_mps2**2 * dt_s
         q_vx = q_lin + (g_dt * acc[0]) ** 2
         q_vy = q_lin + (g_dt * acc[1]) ** 2
         q_wz = cfg.angular_accel_noise_radps2**2 * dt_s + (g_dt * acc[2]) ** 2
+        if self._ekf.has_bias:
+            # Q3: the gyro bias is a random walk.
+            return (q_pos, q_pos, q_th, q_vx, q_vy, q_wz, cfg.gyro_bias_noise_radps**2 * dt_s)
         return (q_pos, q_pos, q_th, q_vx, q_vy, q_wz)
 
-    def _save(self) -> tuple[FloatArray, FloatArray]:
-        return self._ekf.copy_state()
+    def _save(self) -> _Saved:
+        x, p = self._ekf.copy_state()
+        mem = dataclasses.replace(self._mem, clamps=self._ekf.clamps)
+        return (x, p, mem)
 
-    def _restore(self, saved: tuple[FloatArray, FloatArray]) -> None:
+    def _restore(self, saved: _Saved) -> None:
         self._ekf.set_state(saved[0], saved[1])
+        self._mem = dataclasses.replace(saved[2])
+        self._ekf.clamps = saved[2].clamps
+
+
+def _event_stamp(event: _Event) -> float:
+    """When a step applies on the filter's time axis."""
+    return event.t_meas if isinstance(event, _WheelEvent) else event.stamp_s
+
+
+def _is_spd(cov: FloatArray) -> bool:
+    """Symmetric (to rounding) and positive definite."""
+    scale = float(np.abs(cov).max())
+    if scale == 0.0 or float(np.abs(cov - cov.T).max()) > 1e-9 * scale:
+        return False
+    try:
+        np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return False
+    return True

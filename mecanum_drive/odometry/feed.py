@@ -17,7 +17,12 @@ from mecanum_drive.bus.port import RxSnapshot
 from mecanum_drive.command.controller import CycleResult
 from mecanum_drive.core.se2 import Pose2D
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
-from mecanum_drive.odometry.estimator import Odometry, OdometrySnapshot, UpdateOutcome
+from mecanum_drive.odometry.estimator import (
+    Odometry,
+    OdometrySnapshot,
+    UpdateOutcome,
+    WheelSample,
+)
 
 
 class OdometryFeed:
@@ -44,13 +49,17 @@ class OdometryFeed:
             self._odom.reset(reset)
             self.resets += 1
             changed = True
-        samples: dict[Wheel, tuple[int, float, float] | None] = {}
+        samples: dict[Wheel, WheelSample | None] = {}
         for wheel in WHEEL_ORDER:
             fb = snap.feedback.get(wheel)
             if fb is None or self._last_stamp.get(wheel) == fb.stamp_s:
                 continue
             self._last_stamp[wheel] = fb.stamp_s
-            samples[wheel] = (fb.position_counts, fb.velocity_radps, fb.sample_s)
+            # The board's own sample time, when the frame carries one, times the displacement
+            # (docs N4); the host's sample time orders the samples and times the measurement.
+            samples[wheel] = WheelSample(
+                fb.position_counts, fb.velocity_radps, fb.sample_s, fb.board_time_s
+            )
         if samples:
             outcome = self._odom.update(now_s, samples)
             if outcome is not UpdateOutcome.NO_MEASUREMENT:
