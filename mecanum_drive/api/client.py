@@ -153,6 +153,33 @@ class DriveClient:
         """Re-anchor the odometry pose (m, m, rad) at the next control cycle."""
         return self.request("reset_odometry", x=float(x), y=float(y), theta=float(theta))
 
+    def add_pose(
+        self,
+        x: float,
+        y: float,
+        theta: float,
+        covariance: Sequence[float],
+        *,
+        age_s: float | None = None,
+        stamp_s: float | None = None,
+    ) -> dict[str, Any]:
+        """Fuse an absolute pose (m, m, rad) at the time it was taken (docs/api.md, "add_pose").
+
+        :param covariance: 9 floats (3 x 3 over x, y, theta) or nav_msgs' 36, row-major.
+        :param age_s: how long before the daemon reads the request it was taken, s; or
+        :param stamp_s: when, on the daemon's monotonic clock (the odometry's ``stamp_s``).
+        :returns: ``accepted`` (bool), ``reason`` (``accepted`` or why not), ``stamp_s`` used.
+        """
+        fields: dict[str, Any] = {
+            "pose": {"x": float(x), "y": float(y), "theta": float(theta)},
+            "covariance": [float(v) for v in covariance],
+        }
+        if age_s is not None:
+            fields["age_s"] = float(age_s)
+        if stamp_s is not None:
+            fields["stamp_s"] = float(stamp_s)
+        return self.request("add_pose", **fields)
+
     def health(self) -> dict[str, Any]:
         """The health snapshot (docs/api.md, "health")."""
         return self.request("get_health")

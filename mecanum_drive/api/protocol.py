@@ -18,13 +18,13 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeAlias
 
 from mecanum_drive.errors import ConfigIssue, IssueKind, MecanumDriveError
 from mecanum_drive.plain_data import dumps
-from mecanum_drive.schema import Problem, parse, spec
+from mecanum_drive.schema import Problem, Rules, parse, spec
 
 #: The API version a server speaks; ``hello`` reports it, a client may insist on it.
 API_VERSION = 1
@@ -35,6 +35,10 @@ MAX_MESSAGE_BYTES = 65536
 #: Sanity range of a pose coordinate in ``reset_odometry``, m, and of its heading, rad.
 MAX_POSE_COORD_M = 1e6
 MAX_POSE_THETA_RAD = 1e3
+#: Largest ``age_s`` of an ``add_pose``, s (the filter's history is shorter anyway).
+MAX_POSE_AGE_S = 60.0
+#: Largest variance in an ``add_pose`` covariance, m^2 or rad^2.
+MAX_POSE_VARIANCE = 1e6
 #: Longest string id, and the largest magnitude of an integer id (exact in a double).
 MAX_ID_CHARS = 64
 MAX_ID_INT = 2**53
@@ -176,6 +180,82 @@ class ResetOdometry:
     theta: float = spec(0.0, ge=-MAX_POSE_THETA_RAD, le=MAX_POSE_THETA_RAD)
 
 
+def _pose_covariance(values: tuple[float, ...], _ctx: object) -> Problem | None:
+    """9 floats (3 x 3 over x, y, theta) or 36 (nav_msgs' 6 x 6), symmetric positive definite."""
+    if len(values) not in (9, 36):
+        return Problem(
+            f"got {len(values)} numbers, expected 9 (3 x 3 over x, y, theta) or 36 "
+            "(6 x 6 over x, y, z, roll, pitch, yaw, row-major)"
+        )
+    cov = planar_covariance(values)
+    (a, b, c), (b2, d, e), (c2, e2, f) = cov
+    scale = max(abs(v) for row in cov for v in row)
+    if scale > MAX_POSE_VARIANCE:
+        return Problem(
+            f"got a variance or covariance of {scale:g}, expected at most {MAX_POSE_VARIANCE:g}",
+            IssueKind.OUT_OF_RANGE,
+        )
+    if max(abs(b - b2), abs(c - c2), abs(e - e2)) > 1e-9 * scale:
+        return Problem("got a matrix that is not symmetric, expected a covariance")
+    # Sylvester's criterion: all leading principal minors positive.
+    minor2 = a * d - b * b
+    det = a * (d * f - e * e) - b * (b * f - c * e) + c * (b * e - c * d)
+    if not (a > 0.0 and minor2 > 0.0 and det > 0.0):
+        return Problem("got a matrix that is not positive definite, expected a covariance")
+    return None
+
+
+def planar_covariance(values: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
+    """The 3 x 3 covariance over (x, y, theta) of 9 floats, or of nav_msgs' 36 (row-major over
+    x, y, z, roll, pitch, yaw: rows and columns 0, 1, 5)."""
+    if len(values) == 9:
+        idx, width = (0, 1, 2), 3
+    else:
+        idx, width = (0, 1, 5), 6
+    return tuple(
+        (values[width * i + idx[0]], values[width * i + idx[1]], values[width * i + idx[2]])
+        for i in idx
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PoseValue:
+    """A planar pose of ``child_frame_id`` in the odometry's ``frame_id``, m, m, rad."""
+
+    x: float = spec(ge=-MAX_POSE_COORD_M, le=MAX_POSE_COORD_M)
+    y: float = spec(ge=-MAX_POSE_COORD_M, le=MAX_POSE_COORD_M)
+    theta: float = spec(ge=-MAX_POSE_THETA_RAD, le=MAX_POSE_THETA_RAD)
+
+
+@dataclass(frozen=True, slots=True)
+class AddPose:
+    """``add_pose``: an absolute pose measurement (a camera tag, a lidar matcher, motion
+    capture), fused by the odometry at the time it was taken (docs/odometry.md, P1-P4).
+
+    The time is ``age_s`` (how long before the daemon read the request the pose was taken) or
+    ``stamp_s`` (the daemon's monotonic clock, the odometry topic's ``stamp_s``); neither: now.
+    """
+
+    id: RequestId
+    pose: PoseValue
+    covariance: tuple[float, ...] = spec(min_items=9, max_items=36, check=_pose_covariance)
+    age_s: float | None = spec(None, ge=0.0, le=MAX_POSE_AGE_S)
+    stamp_s: float | None = spec(None, ge=0.0)
+
+
+REQUEST_RULES = Rules()
+
+
+@REQUEST_RULES.on(AddPose)
+def _one_time_base(age_s: float | None, stamp_s: float | None) -> Iterator[ConfigIssue]:
+    if age_s is not None and stamp_s is not None:
+        yield ConfigIssue(
+            "stamp_s",
+            f"got both age_s ({age_s:g}) and stamp_s ({stamp_s:g}), expected one of them",
+            IssueKind.CONFLICT,
+        )
+
+
 @dataclass(frozen=True, slots=True)
 class GetHealth:
     """``get_health``: the health snapshot."""
@@ -208,7 +288,7 @@ class Unsubscribe:
 
 
 ParsedRequest: TypeAlias = (
-    Hello | SetTwist | DriveCommand | ResetOdometry | GetHealth | Subscribe | Unsubscribe
+    Hello | SetTwist | DriveCommand | ResetOdometry | AddPose | GetHealth | Subscribe | Unsubscribe
 )
 
 #: Request type -> its dataclass and the fields its type gives (not keys of the packet).
@@ -217,6 +297,7 @@ REQUEST_TYPES: Mapping[str, tuple[type[ParsedRequest], Mapping[str, Any]]] = {
     "set_twist": (SetTwist, {}),
     **{command.value: (DriveCommand, {"command": command}) for command in Command},
     "reset_odometry": (ResetOdometry, {}),
+    "add_pose": (AddPose, {}),
     "get_health": (GetHealth, {}),
     "subscribe": (Subscribe, {}),
     "unsubscribe": (Unsubscribe, {}),
@@ -347,6 +428,7 @@ def parse_request(packet: bytes, ctx: ParseContext) -> ParsedRequest:
         given={"id": request_id, **given},
         shared=("type", "id"),
         absent_if_null=True,
+        rules=REQUEST_RULES,
     )
     if body.value is None:
         raise _refusal(body.issues, request_id)

@@ -51,6 +51,7 @@ from mecanum_drive.daemon.notify import SystemdNotifier, watchdog_interval_s
 from mecanum_drive.daemon.server import DriveServer, bind_socket
 from mecanum_drive.errors import DriveError
 from mecanum_drive.ipc.packet_server import BoundSocket
+from mecanum_drive.odometry.estimator import PoseOutcome
 from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
 from mecanum_drive.plain_data import to_plain
 from mecanum_drive.runtime.log_format import startup_message
@@ -165,6 +166,24 @@ class DaemonBackend:
         pose = Pose2D(x, y, wrap_angle(theta))
         self._odometry.request_reset(pose)
         return {"pose": {"x": pose.x, "y": pose.y, "theta": pose.theta}}
+
+    def add_pose(
+        self,
+        age_s: float | None,
+        stamp_s: float | None,
+        pose: tuple[float, float, float],
+        covariance: tuple[tuple[float, float, float], ...],
+    ) -> dict[str, Any]:
+        # The loop's clock is time.monotonic(): an age is taken back from the moment the request
+        # was read (docs/api.md, "add_pose").
+        stamp = stamp_s if stamp_s is not None else time.monotonic() - (age_s or 0.0)
+        x, y, theta = pose
+        outcome = self._odometry.add_pose(stamp, Pose2D(x, y, wrap_angle(theta)), covariance)
+        return {
+            "accepted": outcome is PoseOutcome.ACCEPTED,
+            "reason": outcome.value,
+            "stamp_s": stamp,
+        }
 
     def topics(self) -> frozenset[Topic]:
         return self._topics

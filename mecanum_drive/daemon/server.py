@@ -45,6 +45,7 @@ from mecanum_drive.api.protocol import (
     API_VERSION,
     MAX_MESSAGE_BYTES,
     MAX_REQUEST_BYTES,
+    AddPose,
     Command,
     DriveCommand,
     ErrorCode,
@@ -61,6 +62,7 @@ from mecanum_drive.api.protocol import (
     encode,
     encode_event,
     parse_request,
+    planar_covariance,
     reply_error,
     reply_ok,
 )
@@ -114,6 +116,17 @@ class DriveBackend(Protocol):
 
     def reset_odometry(self, x: float, y: float, theta: float) -> dict[str, Any]:
         """Queue a pose reset of the odometry."""
+        ...
+
+    def add_pose(
+        self,
+        age_s: float | None,
+        stamp_s: float | None,
+        pose: tuple[float, float, float],
+        covariance: tuple[tuple[float, float, float], ...],
+    ) -> dict[str, Any]:
+        """Fuse an absolute pose (``age_s`` before now, or at ``stamp_s`` on the daemon's
+        monotonic clock, or now); return ``accepted``, ``reason`` and the ``stamp_s`` used."""
         ...
 
     def topic(self, topic: Topic) -> dict[str, Any]:
@@ -457,6 +470,14 @@ class DriveServer(PacketServer[_Client]):
             return self._health()
         if isinstance(request, ResetOdometry):
             return backend.reset_odometry(request.x, request.y, request.theta)
+        if isinstance(request, AddPose):
+            pose = request.pose
+            return backend.add_pose(
+                request.age_s,
+                request.stamp_s,
+                (pose.x, pose.y, pose.theta),
+                planar_covariance(request.covariance),
+            )
         if isinstance(request, Subscribe):
             period = 1.0 / request.rate_hz
             client.subscription = _Subscription(period, request.topics, self._clock())

@@ -3,14 +3,18 @@
 :class:`OdometryFeed` is a :data:`mecanum_drive.runtime.loop.CycleObserver`: the loop thread
 calls it after every cycle with the cycle's :class:`~mecanum_drive.bus.port.RxSnapshot`, and it
 hands the filter each wheel's feedback sample once (by its reception stamp) and each new IMU
-yaw rate.  Only the loop thread touches the filter.  Other threads read the latest immutable
+yaw rate.  Other threads read the latest immutable
 :class:`~mecanum_drive.odometry.estimator.OdometrySnapshot` and ask for a reset, which the loop
-thread applies at its next cycle.
+thread applies at its next cycle.  An absolute pose (:meth:`OdometryFeed.add_pose`) is fused by
+the calling thread, under the filter's lock, so its caller gets the outcome at once; the loop
+thread holds the same lock while it feeds the filter (uncontended, except while a pose is
+being fused: a replay of the history, about a millisecond per 0.1 s of it).
 """
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from typing import Any
 
 from mecanum_drive.bus.port import RxSnapshot
@@ -18,8 +22,10 @@ from mecanum_drive.command.controller import CycleResult
 from mecanum_drive.core.se2 import Pose2D
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.odometry.estimator import (
+    POSE_REJECTIONS,
     Odometry,
     OdometrySnapshot,
+    PoseOutcome,
     UpdateOutcome,
     WheelSample,
 )
@@ -32,6 +38,8 @@ class OdometryFeed:
     def __init__(self, odometry: Odometry) -> None:
         self._odom = odometry
         self._lock = threading.Lock()
+        # Held by whoever calls into the filter: the loop thread, or a thread adding a pose.
+        self._filter_lock = threading.Lock()
         self._snapshot = odometry.snapshot()
         self._pending_reset: Pose2D | None = None
         self._last_stamp: dict[Wheel, float] = {}
@@ -42,6 +50,10 @@ class OdometryFeed:
     def __call__(self, now_s: float, result: CycleResult, snap: RxSnapshot) -> None:
         """One control cycle (loop thread only)."""
         del result  # the commanded twist is not an odometry input (feedback only)
+        with self._filter_lock:
+            self._cycle(now_s, snap)
+
+    def _cycle(self, now_s: float, snap: RxSnapshot) -> None:
         with self._lock:
             reset, self._pending_reset = self._pending_reset, None
         changed = False
@@ -93,6 +105,22 @@ class OdometryFeed:
         with self._lock:
             self._pending_reset = pose
 
+    def add_pose(
+        self, stamp_s: float, pose: Pose2D, covariance: Sequence[Sequence[float]]
+    ) -> PoseOutcome:
+        """Fuse an absolute pose at its time now (any thread; see the module docstring).
+
+        :param stamp_s: when it was taken, on the loop's clock, s.
+        :param covariance: 3 x 3 over (x, y, theta), m^2 and rad^2.
+        """
+        with self._filter_lock:
+            outcome = self._odom.add_pose(stamp_s, pose, covariance)
+            new = self._odom.snapshot() if outcome is PoseOutcome.ACCEPTED else None
+        if new is not None:
+            with self._lock:
+                self._snapshot = new
+        return outcome
+
 
 def odometry_to_dict(snap: OdometrySnapshot) -> dict[str, Any]:
     """The ``odometry`` payload of the socket API (docs/api.md), nav_msgs/Odometry-shaped."""
@@ -126,5 +154,12 @@ def odometry_to_dict(snap: OdometrySnapshot) -> dict[str, Any]:
             "imu_rejected": c.imu_rejected,
             "covariance_clamps": c.covariance_clamps,
             "numerical_faults": c.numerical_faults,
+            "imu_overrides": c.imu_overrides,
+            "poses_accepted": c.poses_accepted,
+            "pose_rejections": dict(
+                zip((r.value for r in POSE_REJECTIONS), c.pose_rejections, strict=True)
+            ),
         },
+        "gyro_bias_radps": snap.gyro_bias_radps,
+        "imu_yaw_override": snap.imu_yaw_override,
     }

@@ -49,6 +49,9 @@ def test_client_requests_reach_the_drive(served: tuple[str, FakeBackend]) -> Non
         drive.clear_faults()
         drive.reset_odometry(1.0, 2.0, 0.5)
         drive.reset_odometry()
+        cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4]
+        assert drive.add_pose(1.0, 2.0, 0.5, cov, age_s=0.2)["accepted"]
+        assert drive.add_pose(1.0, 2.0, 0.5, cov, stamp_s=7.0)["reason"] == "accepted"
         assert drive.health()["state"] == "DISABLED"
     # The client set a twist and then disconnected: the server zeroes a vanished client's twist
     # (asynchronously, once it sees the hang-up).
@@ -58,6 +61,10 @@ def test_client_requests_reach_the_drive(served: tuple[str, FakeBackend]) -> Non
     assert backend.twists == [(0.2, 0.1, -0.3), (0.0, 0.0, 0.0)]
     assert backend.commands == [Command.ARM, Command.DISARM, Command.ESTOP, Command.CLEAR_FAULTS]
     assert backend.resets == [(1.0, 2.0, 0.5), (0.0, 0.0, 0.0)]
+    assert [(p[0], p[1], p[2]) for p in backend.poses] == [
+        (0.2, None, (1.0, 2.0, 0.5)),
+        (None, 7.0, (1.0, 2.0, 0.5)),
+    ]
 
 
 def test_client_error_carries_code_and_field(served: tuple[str, FakeBackend]) -> None:

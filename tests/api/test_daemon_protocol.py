@@ -19,12 +19,14 @@ from mecanum_drive.api.protocol import (
     MAX_REQUEST_BYTES,
     REQUEST_FIELDS,
     REQUEST_TYPES,
+    AddPose,
     Command,
     DriveCommand,
     ErrorCode,
     GetHealth,
     Hello,
     ParseContext,
+    PoseValue,
     RequestError,
     ResetOdometry,
     SetTwist,
@@ -34,6 +36,7 @@ from mecanum_drive.api.protocol import (
     encode,
     event,
     parse_request,
+    planar_covariance,
     reply_error,
     reply_ok,
 )
@@ -208,6 +211,7 @@ def test_protocol_allowed_keys_follow_from_each_request_dataclass() -> None:
         "estop": (),
         "clear_faults": (),
         "reset_odometry": ("x", "y", "theta"),
+        "add_pose": ("pose", "covariance", "age_s", "stamp_s"),
         "get_health": (),
         "subscribe": ("rate_hz", "topics"),
         "unsubscribe": (),
@@ -306,3 +310,58 @@ def test_protocol_imports_only_the_standard_library_and_its_own_light_modules() 
             ]
         )
     )
+
+
+_COV9 = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 3e-4]
+
+
+def test_protocol_add_pose_parses_both_covariance_layouts() -> None:
+    pose = {"x": 1.0, "y": -2.0, "theta": 0.5}
+    parsed = parse_request(
+        _packet({"type": "add_pose", "id": 9, "pose": pose, "covariance": _COV9, "age_s": 0.1}),
+        CTX,
+    )
+    assert parsed == AddPose(9, PoseValue(1.0, -2.0, 0.5), tuple(_COV9), 0.1, None)
+    # nav_msgs' 6 x 6 (x, y, z, roll, pitch, yaw): rows and columns 0, 1, 5 are the planar ones.
+    cov36 = [0.0] * 36
+    for i, v in ((0, 1e-4), (7, 1e-4), (14, 1e6), (21, 1e6), (28, 1e6), (35, 3e-4)):
+        cov36[i] = v
+    parsed36 = parse_request(
+        _packet({"type": "add_pose", "pose": pose, "covariance": cov36, "stamp_s": 12.5}), CTX
+    )
+    assert isinstance(parsed36, AddPose)
+    assert parsed36.stamp_s == 12.5
+    assert planar_covariance(parsed36.covariance) == planar_covariance(_COV9)
+
+
+_ORIGIN = {"x": 0.0, "y": 0.0, "theta": 0.0}
+_NOT_PD = [1e-4, 0, 0, 0, -1e-4, 0, 0, 0, 1e-4]
+_NOT_SYMMETRIC = [1e-4, 1e-5, 0, 0, 1e-4, 0, 0, 0, 1e-4]
+
+
+@pytest.mark.parametrize(
+    ("fields", "code", "field"),
+    [
+        ({"covariance": _COV9}, ErrorCode.MISSING_FIELD, "pose"),
+        ({"pose": {"x": 0, "y": 0}, "covariance": _COV9}, ErrorCode.MISSING_FIELD, "pose.theta"),
+        ({"pose": _ORIGIN}, ErrorCode.MISSING_FIELD, "covariance"),
+        ({"pose": _ORIGIN, "covariance": [1e-4] * 10}, ErrorCode.INVALID_VALUE, "covariance"),
+        ({"pose": _ORIGIN, "covariance": _NOT_PD}, ErrorCode.INVALID_VALUE, "covariance"),
+        ({"pose": _ORIGIN, "covariance": _NOT_SYMMETRIC}, ErrorCode.INVALID_VALUE, "covariance"),
+        ({"pose": _ORIGIN, "covariance": _COV9, "age_s": -1.0}, ErrorCode.OUT_OF_RANGE, "age_s"),
+        (
+            {"pose": _ORIGIN, "covariance": _COV9, "age_s": 0.1, "stamp_s": 5.0},
+            ErrorCode.INVALID_VALUE,
+            "stamp_s",
+        ),
+    ],
+)
+def test_protocol_add_pose_errors_name_the_field(
+    fields: dict[str, object], code: ErrorCode, field: str
+) -> None:
+    with pytest.raises(RequestError) as info:
+        parse_request(_packet({"type": "add_pose", "id": "p1", **fields}), CTX)
+    reply = info.value.to_reply()
+    assert reply["id"] == "p1"
+    assert reply["error"]["code"] == code.value
+    assert reply["error"]["field"] == field

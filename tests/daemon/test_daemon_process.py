@@ -203,6 +203,13 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
             if abs(_odometry_x(c) - 1.0) < 0.05:
                 break
         assert abs(_odometry_x(c) - 1.0) < 0.05
+        # An absolute pose where the robot stands, 50 ms old: fused at its time.  One 5 s old
+        # is beyond odometry.pose_history_s: refused with its reason.
+        cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4]
+        fused = c.add_pose(1.0, 2.0, 0.0, cov, age_s=0.05)
+        assert (fused["accepted"], fused["reason"]) == (True, "accepted"), fused
+        old = c.add_pose(1.0, 2.0, 0.0, cov, age_s=5.0)
+        assert (old["accepted"], old["reason"]) == (False, "too_old")
         c.disarm()
         c.wait_state("DISABLED", timeout_s=2.0)
 

@@ -37,6 +37,7 @@ class FakeBackend:
         self.twists: list[tuple[float, float, float]] = []
         self.commands: list[Command] = []
         self.resets: list[tuple[float, float, float]] = []
+        self.poses: list[tuple[Any, ...]] = []
         self.health_calls = 0
 
     def info(self) -> dict[str, Any]:
@@ -55,6 +56,16 @@ class FakeBackend:
     def reset_odometry(self, x: float, y: float, theta: float) -> dict[str, Any]:
         self.resets.append((x, y, theta))
         return {"pose": {"x": x, "y": y, "theta": theta}}
+
+    def add_pose(
+        self,
+        age_s: float | None,
+        stamp_s: float | None,
+        pose: tuple[float, float, float],
+        covariance: tuple[tuple[float, float, float], ...],
+    ) -> dict[str, Any]:
+        self.poses.append((age_s, stamp_s, pose, covariance))
+        return {"accepted": True, "reason": "accepted", "stamp_s": stamp_s or 0.0}
 
     def topic(self, topic: Topic) -> dict[str, Any]:
         if topic is Topic.HEALTH:
@@ -474,3 +485,37 @@ def test_server_estop_slots_refuse_anything_else_and_make_room(tmp_path: Path) -
         assert h.server.counters()["estop_slots_in_use"] == ESTOP_SLOTS - 1
         for sock in [first, beyond, *waiting]:
             sock.close()
+
+
+def test_server_add_pose_reaches_the_backend_with_its_id(harness: Harness) -> None:
+    sock = harness.connect()
+    cov36 = [0.0] * 36
+    cov36[0], cov36[7], cov36[35] = 1e-4, 2e-4, 3e-4
+    for i in (14, 21, 28):
+        cov36[i] = 1e6
+    reply = harness.ask(
+        sock,
+        {
+            "type": "add_pose",
+            "id": "tag-7",
+            "pose": {"x": 1.0, "y": 2.0, "theta": 0.5},
+            "covariance": cov36,
+            "age_s": 0.1,
+        },
+    )
+    assert reply == {
+        "type": "reply",
+        "id": "tag-7",
+        "ok": True,
+        "result": {"accepted": True, "reason": "accepted", "stamp_s": 0.0},
+    }
+    # The 6 x 6 reduced to x, y, yaw before the backend sees it.
+    cov3 = ((1e-4, 0.0, 0.0), (0.0, 2e-4, 0.0), (0.0, 0.0, 3e-4))
+    assert harness.backend.poses == [(0.1, None, (1.0, 2.0, 0.5), cov3)]
+    bad = harness.ask(
+        sock, {"type": "add_pose", "id": 8, "pose": {"x": 0, "y": 0, "theta": 0}, "covariance": [1]}
+    )
+    assert bad["id"] == 8
+    assert bad["error"]["field"] == "covariance"
+    assert len(harness.backend.poses) == 1
+    sock.close()
