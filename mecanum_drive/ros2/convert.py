@@ -1,4 +1,5 @@
-"""Plain data (:mod:`mecanum_drive.telemetry.messages`' dicts) into rclpy messages.
+"""Plain data (:mod:`mecanum_drive.telemetry.messages`' dicts) into rclpy messages, and an
+incoming absolute pose into the daemon's ``add_pose`` fields.
 
 One generic copy, driven by each message class's own field table (rosidl's ``SLOT_TYPES``): a
 dict fills a nested message, a list of dicts becomes a sequence of that field's message type, a
@@ -9,9 +10,13 @@ have is an error (the mapping and the message definitions must agree: tests/ros2
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import cache
 from typing import Any
+
+from mecanum_drive.telemetry.stamps import NS_PER_S, StampMap
 
 
 @cache
@@ -53,3 +58,43 @@ def fill(msg: Any, data: Mapping[str, Any]) -> None:
             setattr(msg, key, bytes([value]))
         else:
             setattr(msg, key, value)
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """The rotation about z of a quaternion (x, y, z, w), rad in (-pi, pi] (REP-103: the
+    planar heading of an orientation whose roll and pitch are ~0)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def ros_to_monotonic_s(stamp_ns: int, clock: StampMap) -> float:
+    """A ROS-time stamp (ns) on the drive's monotonic clock (s): :meth:`StampMap.to_ns` back."""
+    return (stamp_ns - clock.offset_ns) / NS_PER_S
+
+
+@dataclass(frozen=True, slots=True)
+class PoseFields:
+    """A ``geometry_msgs/PoseWithCovarianceStamped`` as ``add_pose`` fields.
+
+    :param stamp_s: on the drive's monotonic clock, or None for an unstamped message (now).
+    """
+
+    x: float
+    y: float
+    theta: float
+    covariance: tuple[float, ...]
+    stamp_s: float | None
+
+
+def pose_fields(msg: Any, clock: StampMap) -> PoseFields:
+    """The fields of an incoming pose message (its frame is the caller's to check)."""
+    stamp = msg.header.stamp
+    stamp_ns = int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    pose = msg.pose.pose
+    q = pose.orientation
+    return PoseFields(
+        float(pose.position.x),
+        float(pose.position.y),
+        yaw_from_quaternion(float(q.x), float(q.y), float(q.z), float(q.w)),
+        tuple(float(v) for v in msg.pose.covariance),
+        None if stamp_ns == 0 else ros_to_monotonic_s(stamp_ns, clock),
+    )

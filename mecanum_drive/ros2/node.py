@@ -1,4 +1,5 @@
-"""The ROS 2 node: ``cmd_vel`` in; ``odom``, ``/tf``, ``joint_states``, ``/diagnostics`` out;
+"""The ROS 2 node: ``cmd_vel`` and ``pose`` (absolute poses to fuse) in; ``odom``, ``/tf``,
+``joint_states``, ``/diagnostics`` out;
 arm, disarm, e-stop, clear faults and odometry reset as services.  docs/ros2.md has the tables.
 
 It is a client of the daemon's socket API with two connections: one for commands (``cmd_vel``
@@ -27,7 +28,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -41,7 +42,7 @@ from std_srvs.srv import Trigger
 from mecanum_drive.api.client import DriveClient, DriveClientError
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.errors import ConfigError, ConfigIssue, DriveError
-from mecanum_drive.ros2.convert import to_ros
+from mecanum_drive.ros2.convert import pose_fields, to_ros
 from mecanum_drive.ros2.gate import Admission, CommandGate
 from mecanum_drive.ros2.wheels import WheelStates, check_joint_names
 from mecanum_drive.runtime.log_format import startup_message
@@ -77,6 +78,14 @@ TF_QOS = QoSProfile(
 CMD_VEL_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Absolute poses (a camera tag, a lidar matcher, motion capture): every one counts, so a few
+#: are queued; reliable and best-effort publishers alike are matched.
+POSE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5,
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
@@ -147,6 +156,11 @@ class DriveNode(Node):
             settings.cfg.health.status_timeout_s, settings.cfg.health.feedback_timeout_s
         )
         self._wheels = WheelStates()
+        #: Poses handed to the daemon: accepted, and refused by reason (the daemon's or
+        #: ``frame_id`` when the message's frame is not the odometry's).
+        self.poses_accepted = 0
+        self.pose_refusals: dict[str, int] = {}
+        self._pose_frame_warned = False
         self._next_diagnostics_s = -math.inf
         self.events_dropped = 0
         self.odom_pub = self.create_publisher(Odometry, "odom", STATE_QOS)
@@ -169,6 +183,13 @@ class DriveNode(Node):
             "cmd_vel",
             self._on_cmd_vel,
             CMD_VEL_QOS,
+            callback_group=command_group,
+        )
+        self.create_subscription(
+            PoseWithCovarianceStamped,
+            "pose",
+            self._on_pose,
+            POSE_QOS,
             callback_group=command_group,
         )
         services: dict[str, Callable[[], tuple[bool, str]]] = {
@@ -279,6 +300,46 @@ class DriveNode(Node):
             self._log_refusal(exc.code, f"cmd_vel refused: {exc}")
             return
         gate.count_reply(clamped=bool(reply.get("clamped")))
+
+    # -- pose ------------------------------------------------------------------------------------
+
+    def _on_pose(self, msg: Any) -> None:
+        """An absolute pose: the daemon fuses it at its header stamp (docs/ros2.md, "pose")."""
+        frame = str(msg.header.frame_id)
+        if frame != self.params.odom_frame_id:
+            self._count_pose_refusal("frame_id")
+            if not self._pose_frame_warned:
+                self._pose_frame_warned = True
+                log.warning(
+                    "pose in frame %r refused: only the odometry's frame %r is fused (shown "
+                    "once; counted in /diagnostics)",
+                    frame,
+                    self.params.odom_frame_id,
+                )
+            return
+        clock = StampMap.read(lambda: int(self.get_clock().now().nanoseconds))
+        fields = pose_fields(msg, clock)
+        try:
+            reply = self._commands.add_pose(
+                fields.x,
+                fields.y,
+                fields.theta,
+                fields.covariance,
+                stamp_s=fields.stamp_s,
+            )
+        except DriveClientError as exc:
+            self._count_pose_refusal(exc.code)
+            self._log_refusal(f"pose:{exc.code}", f"pose refused: {exc}")
+            return
+        if reply.get("accepted"):
+            self.poses_accepted += 1
+            return
+        reason = str(reply.get("reason"))
+        self._count_pose_refusal(reason)
+        self._log_refusal(f"pose:{reason}", f"pose not fused: {reason}")
+
+    def _count_pose_refusal(self, reason: str) -> None:
+        self.pose_refusals[reason] = self.pose_refusals.get(reason, 0) + 1
 
     def _log_refusal(self, code: str, message: str) -> None:
         """One warning per kind of refusal per 5 s (they are counted in the diagnostics)."""
@@ -403,6 +464,8 @@ class DriveNode(Node):
             "events_dropped": self.events_dropped,
             "publish_rate_hz": self.params.publish_rate,
             "tf": "published" if self.tf_pub is not None else "off",
+            "poses_accepted": self.poses_accepted,
+            **{f"poses_refused_{k}": v for k, v in sorted(self.pose_refusals.items())},
         }
         level = m.Level.WARN if self.events_dropped else m.Level.OK
         message = "connected" if not self.events_dropped else "telemetry events dropped"

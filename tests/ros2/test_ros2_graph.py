@@ -36,7 +36,7 @@ require("rclpy", "nav_msgs", "sensor_msgs", "diagnostic_msgs", "std_srvs", "geom
 
 import rclpy  # noqa: E402  (after the check: a missing extra is one clear failure)
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -75,6 +75,7 @@ class Graph:
     node: Any = None
     executor: Any = None
     cmd_pub: Any = None
+    pose_pub: Any = None
     lock: threading.Lock = field(default_factory=threading.Lock)
     received: dict[str, list[Any]] = field(default_factory=dict)
     clients: dict[str, Any] = field(default_factory=dict)
@@ -284,6 +285,7 @@ def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Graph]:
         node.create_subscription(JointState, g.topic("joint_states"), _listen(g, "joints"), 50)
         node.create_subscription(DiagnosticArray, "/diagnostics", _listen(g, "diagnostics"), 50)
         g.cmd_pub = node.create_publisher(TwistStamped, g.topic("cmd_vel"), 10)
+        g.pose_pub = node.create_publisher(PoseWithCovarianceStamped, g.topic("pose"), 10)
         for name in ("arm", "disarm", "estop", "clear_faults", "reset_odometry"):
             g.clients[name] = node.create_client(Trigger, g.topic(f"mecanum_drive/{name}"))
         g.executor = SingleThreadedExecutor(context=g.context)
@@ -424,6 +426,45 @@ def test_stale_non_finite_and_out_of_range_cmd_vel_never_move_the_robot(graph: G
         truth = graph.truth()
         assert abs(truth["twist"]["vx"]) < 1e-3, (what, truth)
     assert bridge()["cmd_vel_forwarded"] == forwarded  # none of them reached the daemon's loop
+
+
+def _bridge_values(graph: Graph) -> dict[str, str]:
+    for array in reversed(graph.our_diagnostics()):
+        for status in array.status:
+            if status.name == "mecanum_drive: ros2 bridge":
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
+def test_a_pose_on_the_pose_topic_is_fused_at_its_stamp(graph: Graph) -> None:
+    # The latest odom, sent back as an absolute pose with its own stamp (the measurement's time
+    # on ROS time) and a 1 cm / 1 deg covariance: the daemon fuses it at that time (docs/ros2.md).
+    wait_for(lambda: graph.take("odom"), 5.0, what="odom")
+    odom = graph.take("odom")[-1]
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp = odom.header.stamp
+    msg.header.frame_id = "odom"
+    msg.pose.pose = odom.pose.pose
+    cov = [0.0] * 36
+    cov[0], cov[7], cov[35] = 1e-4, 1e-4, 3e-4
+    for i in (14, 21, 28):
+        cov[i] = 1e6
+    msg.pose.covariance = cov
+    graph.pose_pub.publish(msg)
+    # A pose in another frame is refused by the node, counted and logged once.
+    wrong = PoseWithCovarianceStamped()
+    wrong.header = msg.header
+    wrong.header.frame_id = "map"
+    wrong.pose = msg.pose
+    graph.pose_pub.publish(wrong)
+    wait_for(
+        lambda: (
+            int(_bridge_values(graph).get("poses_accepted", "0")) >= 1
+            and int(_bridge_values(graph).get("poses_refused_frame_id", "0")) >= 1
+        ),
+        10.0,
+        what=f"the pose counted in the bridge's diagnostics: {_bridge_values(graph)}",
+    )
 
 
 def test_services_answer_with_the_drives_reason(graph: Graph) -> None:
