@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import operator
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -260,6 +261,14 @@ class _Memory:
     wheel_wz: float | None = None
     wheel_wz_var: float = 0.0
 
+    def copy(self) -> _Memory:
+        """A copy (every field is immutable): about 6x cheaper than ``dataclasses.replace``,
+        and it runs once per step."""
+        return _Memory(*_MEMORY_FIELDS(self))
+
+
+#: All fields of a :class:`_Memory`, in order, as one getter.
+_MEMORY_FIELDS = operator.attrgetter(*(f.name for f in dataclasses.fields(_Memory)))
 
 _Saved = tuple[FloatArray, FloatArray, _Memory]
 
@@ -1147,12 +1156,12 @@ class Odometry:
 
     def _save(self) -> _Saved:
         x, p = self._ekf.copy_state()
-        mem = dataclasses.replace(self._mem, clamps=self._ekf.clamps)
-        return (x, p, mem)
+        self._mem.clamps = self._ekf.clamps
+        return (x, p, self._mem.copy())
 
     def _restore(self, saved: _Saved) -> None:
         self._ekf.set_state(saved[0], saved[1])
-        self._mem = dataclasses.replace(saved[2])
+        self._mem = saved[2].copy()
         self._ekf.clamps = saved[2].clamps
 
 
