@@ -1096,8 +1096,10 @@ class Odometry:
                     index = k
                     break
         if index is None:
-            mem.imu_override = True
-            mem.imu_overrides += 1
+            # From here on: this rate again, on the state before it, with the IMU winning.
+            self._restore(self._last_saved)
+            self._mem.imu_override = True
+            self._mem.imu_overrides += 1
             self._apply_imu(event)
             self._record(event, self._last_saved)
             self._take_over_pending = True

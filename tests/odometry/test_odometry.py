@@ -315,6 +315,10 @@ def test_odometry_process_noise_grows_with_speed(
 
 _settings = settings(max_examples=25, deadline=None)
 _DEFAULT_CONFIG = load_config()  # hypothesis: no function-scoped fixture
+_DEFAULT_CONFIG_IMU = dataclasses.replace(
+    _DEFAULT_CONFIG,
+    firmware=dataclasses.replace(_DEFAULT_CONFIG.firmware, imu_period_s=0.01),
+)
 
 
 @_settings
@@ -338,7 +342,8 @@ def test_odometry_covariance_spd_over_random_runs(
     seed: int,
 ) -> None:
     rng = np.random.default_rng(seed)
-    robot_config = _DEFAULT_CONFIG
+    # With the IMU the filter carries the gyro bias (7 states, issue 15).
+    robot_config = _DEFAULT_CONFIG_IMU if imu else _DEFAULT_CONFIG
     odom = Odometry.from_config(robot_config)
     wheels = FakeWheels(robot_config, odom)
     _prime(odom, wheels)

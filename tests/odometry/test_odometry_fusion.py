@@ -123,12 +123,20 @@ def test_odometry_learns_a_constant_gyro_bias_while_the_wheels_agree(
 # ------------------------------------------------------------------ I1-I3: the IMU wins
 
 
-def test_odometry_imu_wins_when_the_wheels_cannot_see_the_slip(robot_config: RobotConfig) -> None:
+@pytest.mark.parametrize("history_s", [1.0, 0.0])
+def test_odometry_imu_wins_when_the_wheels_cannot_see_the_slip(
+    robot_config: RobotConfig, history_s: float
+) -> None:
     # The case: straight at 0.5 m/s, all four encoders agree with a straight drive (the
     # residual stays at noise), but the robot turns: 0.2 rad/s, 0.399 rad in 2 s.  A persistent,
-    # self-consistent IMU reports it.  Before, the gate refused the IMU (184 samples) and the
-    # heading ended at 0.006 rad.
+    # self-consistent IMU reports it.  Before, the gate refused the IMU (in the closed
+    # loop 184 samples, heading 0.006 rad; here on main the heading ends 0.079 rad off).  With
+    # the history the window's rates are replayed (0.0008 rad off); without it the 5 rates of
+    # the window are lost (0.2 rad/s * 0.05 s = 0.01 rad).
     config = _with_imu(robot_config)
+    config = dataclasses.replace(
+        config, odometry=dataclasses.replace(config.odometry, pose_history_s=history_s)
+    )
     odom = Odometry.from_config(config)
     wheels = FakeWheels(config, odom)
     rng = random.Random(1)
