@@ -314,3 +314,24 @@ def odom(robot_config: RobotConfig) -> Odometry:
 @pytest.fixture
 def wheels(robot_config: RobotConfig, odom: Odometry) -> FakeWheels:
     return FakeWheels(robot_config, odom)
+
+
+def test_feed_add_pose_answers_and_publishes_the_estimate(robot_config: RobotConfig) -> None:
+    # The daemon's path (docs/api.md, add_pose): any thread, under the feed's filter lock; the
+    # snapshot the server reads is refreshed when the pose was fused.
+    from mecanum_drive.odometry.feed import OdometryFeed, odometry_to_dict
+
+    odom = Odometry.from_config(robot_config)
+    wheels = FakeWheels(robot_config, odom)
+    feed = OdometryFeed(odom)
+    cov = np.diag((1e-6, 1e-6, 1e-6)).tolist()
+    assert feed.add_pose(0.0, Pose2D(0.0, 0.0, 0.0), cov) is PoseOutcome.NOT_INITIALIZED
+    _prime(odom, wheels)
+    drive(odom, wheels, _const(0.2, 0.0, 0.0), 0.5)
+    assert feed.add_pose(0.5, Pose2D(0.1, 0.001, 0.0), cov) is PoseOutcome.ACCEPTED
+    payload = odometry_to_dict(feed.snapshot())
+    assert payload["counters"]["poses_accepted"] == 1
+    assert payload["counters"]["pose_rejections"]["not_initialized"] == 1
+    assert payload["pose"]["y"] > 2e-4
+    assert payload["gyro_bias_radps"] is None
+    assert payload["imu_yaw_override"] is False
