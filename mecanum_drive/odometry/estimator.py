@@ -633,7 +633,7 @@ class Odometry:
         result = self._apply_pose(event)
         if result is not PoseOutcome.ACCEPTED:
             # Nothing changed but the restore: put the state back as it was.
-            self._restore(self._last_entry_state())
+            self._restore(self._present)
             return self._count_pose(result)
         self._truncate_history(index)
         self._record(event, self._last_saved)
@@ -784,10 +784,6 @@ class Odometry:
                     self._step(event)
         finally:
             self._replaying = False
-
-    def _last_entry_state(self) -> _Saved:
-        """The state as it was before the pose's restore (the saved copy of the present)."""
-        return self._present
 
     def _check_pose(
         self,
