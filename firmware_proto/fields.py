@@ -130,8 +130,12 @@ FIELD_SIGNALS: dict[MessageType, dict[str, Binding]] = {
         "node_id": NodeFromId(),
         "position_counts": Raw("Position"),
         "velocity_radps": Scaled("Velocity"),
-        "flags": Flags(FeedbackFlags, {"ARMED": "Armed", "FAULT": "Faulted", "LIMITED": "Limited"}),
+        "flags": Flags(
+            FeedbackFlags,
+            {"ARMED": "Armed", "FAULT": "Faulted", "LIMITED": "Limited", "RESTARTED": "Restarted"},
+        ),
         "counter": Raw(COUNTER_SIGNAL),
+        "sample_time_s": Scaled("SampleTime"),
     },
     ImuYawRate: {
         "yaw_rate_radps": Scaled("YawRate"),

@@ -137,17 +137,19 @@ def valid_messages() -> list[tuple[str, Message]]:
         ("lowest-values", WheelStatus(0, idle, none, 0.0, 31.75, -40.0, 0, 0, 0, 1)),
     ]
     armed_f, fault_f, limited = FeedbackFlags.ARMED, FeedbackFlags.FAULT, FeedbackFlags.LIMITED
+    restarted = FeedbackFlags.RESTARTED
     out += [
         ("zero", WheelFeedback(0, 0, 0.0, FeedbackFlags(0), 0)),
-        ("armed-forward", WheelFeedback(1, 123_456_789, 12.345, armed_f, 1)),
-        ("armed-reverse", WheelFeedback(2, -987_654_321, -12.345, armed_f, 2)),
-        ("position-one", WheelFeedback(3, 1, 0.001, armed_f, 3)),
-        ("position-minus-one", WheelFeedback(3, -1, -0.001, armed_f, 4)),
-        ("wrap-before", WheelFeedback(0, 2_147_483_647, 32.767, armed_f | limited, 15)),
-        ("wrap-after", WheelFeedback(0, -2_147_483_648, 32.767, armed_f | limited, 0)),
-        ("min-velocity", WheelFeedback(15, 0, -32.767, limited, 5)),
-        ("faulted", WheelFeedback(1, 42, 0.0, fault_f, 6)),
-        ("every-flag", WheelFeedback(2, 7, 1.0, armed_f | fault_f | limited, 7)),
+        ("armed-forward", WheelFeedback(1, 123_456, 12.345, armed_f, 1, 0.12345)),
+        ("armed-reverse", WheelFeedback(2, -98_765, -12.345, armed_f, 2, 0.2)),
+        ("position-one", WheelFeedback(3, 1, 0.001, armed_f, 3, 0.00005)),
+        ("position-minus-one", WheelFeedback(3, -1, -0.001, armed_f, 4, 0.0001)),
+        ("wrap-before", WheelFeedback(0, 262_143, 32.767, armed_f | limited, 15, 0.40955)),
+        ("wrap-after", WheelFeedback(0, -262_144, 32.767, armed_f | limited, 0, 0.0)),
+        ("min-velocity", WheelFeedback(15, 0, -32.767, limited, 5, 0.01)),
+        ("faulted", WheelFeedback(1, 42, 0.0, fault_f, 6, 0.3)),
+        ("restarted", WheelFeedback(4, 0, 0.0, restarted, 0, 0.0)),
+        ("every-flag", WheelFeedback(2, 7, 1.0, armed_f | fault_f | limited | restarted, 7, 0.25)),
     ]
     out += [
         ("invalid-zero", ImuYawRate(0.0, False, 0)),
@@ -187,10 +189,10 @@ def invalid_frames(codec: Codec) -> list[dict[str, Any]]:
          CrcError, None),
         ("WheelCommand/crc-of-another-node", cmd + 1, good_cmd, CrcError, None),
         ("WheelFeedback/flipped-position-bit", fb,
-         bytes(b ^ (0x80 if i == 7 else 0) for i, b in enumerate(
+         bytes(b ^ (0x80 if i == 5 else 0) for i, b in enumerate(
              _frame(codec, "WheelFeedback", fb,
-                    {"Counter": 2, "Armed": 1, "Faulted": 0, "Limited": 0,
-                     "Velocity": 5, "Position": 77}, True))),
+                    {"Counter": 2, "Armed": 1, "Faulted": 0, "Limited": 0, "Restarted": 0,
+                     "Velocity": 5, "Position": 77, "SampleTime": 200}, True))),
          CrcError, None),
         ("EStop/bad-crc", estop, _frame(codec, "EStop", estop, {"Counter": 3}, False),
          CrcError, None),

@@ -65,6 +65,9 @@ class FeedbackFlags(IntFlag):
     FAULT = 0x02
     #: The board limits the motor: setpoint beyond its maximum speed, or current limit active.
     LIMITED = 0x04
+    #: The board's ``SampleTime`` has not wrapped since its reset (its first 409.6 ms): a
+    #: receiver that sees it set again, or sees the time go back while it is set, saw a reboot.
+    RESTARTED = 0x08
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,14 +89,19 @@ class WheelCommand:
 
 @dataclass(frozen=True, slots=True)
 class WheelFeedback:
-    """Board to host, cyclic (up to 1 kHz): encoder position and measured velocity.
+    """Board to host, cyclic (up to 1 kHz): encoder position, its sample time, measured velocity.
+
+    Position and sample time are wrapping fields, as they are on the wire (README "Counters and
+    wrap-around"); :class:`~mecanum_drive.bus.receiver.FrameReceiver` unwraps them per board.
 
     :param node_id: the sending board's node id (0..15).
-    :param position_counts: motor encoder position in raw counts, signed 32-bit, wrapping
-        modulo 2**32 (see :func:`position_delta_counts`).
+    :param position_counts: motor encoder position in raw counts, the low 19 bits of the
+        board's count read as signed (-2**18..2**18-1, wrapping modulo 2**19).
     :param velocity_radps: measured wheel velocity in rad/s, board sign (0.001 rad/s LSB).
     :param flags: :class:`FeedbackFlags`.
     :param counter: 4-bit alive counter (0..15).
+    :param sample_time_s: the board's clock when it latched the position, s since its reset,
+        wrapping modulo 0.4096 s (50 us LSB).
     """
 
     node_id: int
@@ -101,6 +109,7 @@ class WheelFeedback:
     velocity_radps: float
     flags: FeedbackFlags
     counter: int
+    sample_time_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,6 +192,12 @@ _POSITION_MODULUS = 1 << 32
 def wrap_position_counts(counts: int) -> int:
     """An unbounded encoder count folded into the wire's signed 32-bit range (modulo 2**32)."""
     return (counts + (1 << 31)) % _POSITION_MODULUS - (1 << 31)
+
+
+def wrap_signed(value: int, bits: int) -> int:
+    """``value`` folded into the signed range of a ``bits``-wide two's-complement field."""
+    half = 1 << (bits - 1)
+    return (value + half) % (half << 1) - half
 
 
 def position_delta_counts(new_counts: int, old_counts: int) -> int:

@@ -914,14 +914,16 @@ int mecanum_wheel_feedback_pack(
     dst_p[1] |= pack_left_shift_u8(src_p->armed, 4u, 0x10u);
     dst_p[1] |= pack_left_shift_u8(src_p->faulted, 5u, 0x20u);
     dst_p[1] |= pack_left_shift_u8(src_p->limited, 6u, 0x40u);
+    dst_p[1] |= pack_left_shift_u8(src_p->restarted, 7u, 0x80u);
     velocity = (uint16_t)src_p->velocity;
     dst_p[2] |= pack_left_shift_u16(velocity, 0u, 0xffu);
     dst_p[3] |= pack_right_shift_u16(velocity, 8u, 0xffu);
     position = (uint32_t)src_p->position;
     dst_p[4] |= pack_left_shift_u32(position, 0u, 0xffu);
     dst_p[5] |= pack_right_shift_u32(position, 8u, 0xffu);
-    dst_p[6] |= pack_right_shift_u32(position, 16u, 0xffu);
-    dst_p[7] |= pack_right_shift_u32(position, 24u, 0xffu);
+    dst_p[6] |= pack_right_shift_u32(position, 16u, 0x07u);
+    dst_p[6] |= pack_left_shift_u16(src_p->sample_time, 3u, 0xf8u);
+    dst_p[7] |= pack_right_shift_u16(src_p->sample_time, 5u, 0xffu);
 
     return (8);
 }
@@ -943,14 +945,21 @@ int mecanum_wheel_feedback_unpack(
     dst_p->armed = unpack_right_shift_u8(src_p[1], 4u, 0x10u);
     dst_p->faulted = unpack_right_shift_u8(src_p[1], 5u, 0x20u);
     dst_p->limited = unpack_right_shift_u8(src_p[1], 6u, 0x40u);
+    dst_p->restarted = unpack_right_shift_u8(src_p[1], 7u, 0x80u);
     velocity = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
     velocity |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
     dst_p->velocity = (int16_t)velocity;
     position = unpack_right_shift_u32(src_p[4], 0u, 0xffu);
     position |= unpack_left_shift_u32(src_p[5], 8u, 0xffu);
-    position |= unpack_left_shift_u32(src_p[6], 16u, 0xffu);
-    position |= unpack_left_shift_u32(src_p[7], 24u, 0xffu);
+    position |= unpack_left_shift_u32(src_p[6], 16u, 0x07u);
+
+    if ((position & (1u << 18)) != 0u) {
+        position |= 0xfff80000u;
+    }
+
     dst_p->position = (int32_t)position;
+    dst_p->sample_time = unpack_right_shift_u16(src_p[6], 3u, 0xf8u);
+    dst_p->sample_time |= unpack_left_shift_u16(src_p[7], 5u, 0xffu);
 
     return (0);
 }
@@ -1066,6 +1075,26 @@ bool mecanum_wheel_feedback_limited_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 1.0));
 }
 
+uint8_t mecanum_wheel_feedback_restarted_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double mecanum_wheel_feedback_restarted_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool mecanum_wheel_feedback_restarted_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool mecanum_wheel_feedback_restarted_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
+}
+
 int16_t mecanum_wheel_feedback_velocity_encode(double value)
 {
     return (int16_t)(round(value / 0.001));
@@ -1098,14 +1127,32 @@ double mecanum_wheel_feedback_position_decode(int32_t value)
 
 bool mecanum_wheel_feedback_position_is_in_range(int32_t value)
 {
-    (void)value;
-
-    return (true);
+    return ((value >= -262144) && (value <= 262143));
 }
 
 bool mecanum_wheel_feedback_position_is_in_phys_range(double value)
 {
-    return ((value >= -2147483648.0) && (value <= 2147483647.0));
+    return ((value >= -262144.0) && (value <= 262143.0));
+}
+
+uint16_t mecanum_wheel_feedback_sample_time_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value / 5e-05)));
+}
+
+double mecanum_wheel_feedback_sample_time_decode(uint16_t value)
+{
+    return ((double)value * 5e-05);
+}
+
+bool mecanum_wheel_feedback_sample_time_is_in_range(uint16_t value)
+{
+    return (value <= 8191u);
+}
+
+bool mecanum_wheel_feedback_sample_time_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 0.40955));
 }
 
 int mecanum_imu_yaw_rate_pack(

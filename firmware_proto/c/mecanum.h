@@ -129,8 +129,10 @@ extern "C" {
 #define MECANUM_WHEEL_FEEDBACK_ARMED_NAME "Armed"
 #define MECANUM_WHEEL_FEEDBACK_FAULTED_NAME "Faulted"
 #define MECANUM_WHEEL_FEEDBACK_LIMITED_NAME "Limited"
+#define MECANUM_WHEEL_FEEDBACK_RESTARTED_NAME "Restarted"
 #define MECANUM_WHEEL_FEEDBACK_VELOCITY_NAME "Velocity"
 #define MECANUM_WHEEL_FEEDBACK_POSITION_NAME "Position"
+#define MECANUM_WHEEL_FEEDBACK_SAMPLE_TIME_NAME "SampleTime"
 #define MECANUM_IMU_YAW_RATE_CRC_NAME "Crc"
 #define MECANUM_IMU_YAW_RATE_COUNTER_NAME "Counter"
 #define MECANUM_IMU_YAW_RATE_VALID_NAME "Valid"
@@ -469,6 +471,15 @@ struct mecanum_wheel_feedback_t {
     uint8_t limited;
 
     /**
+     * 1 while SampleTime has not wrapped since the board's reset (its first 409.6 ms): a 0 -> 1 edge, or SampleTime going back while it is 1, is a reboot.
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t restarted;
+
+    /**
      * Measured wheel velocity in the board's own sign, saturating at +-32.767 rad/s.
      *
      * Range: -32767..32767 (-32.767..32.767 rad/s)
@@ -478,13 +489,22 @@ struct mecanum_wheel_feedback_t {
     int16_t velocity;
 
     /**
-     * Motor encoder position in raw counts, wrapping modulo 2^32; 0 at power-up. Deltas are computed modulo 2^32 as signed 32-bit.
+     * Motor encoder position in raw counts, the low 19 bits of the board's count as signed (wrapping modulo 2^19); 0 at reset. Deltas are computed modulo 2^19 as signed 19-bit.
      *
-     * Range: -2147483648..2147483647 (-2147483648..2147483647 counts)
+     * Range: -262144..262143 (-262144..262143 counts)
      * Scale: 1
      * Offset: 0
      */
     int32_t position;
+
+    /**
+     * The board's clock when it latched Position, in 50 us since its reset, wrapping modulo 2^13 (409.6 ms). Monotonic; differences modulo 2^13 are the sample interval.
+     *
+     * Range: 0..8191 (0..0.40955 s)
+     * Scale: 5e-05
+     * Offset: 0
+     */
+    uint16_t sample_time;
 };
 
 /**
@@ -2004,6 +2024,46 @@ bool mecanum_wheel_feedback_limited_is_in_phys_range(double value);
  *
  * @return Encoded signal.
  */
+uint8_t mecanum_wheel_feedback_restarted_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double mecanum_wheel_feedback_restarted_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool mecanum_wheel_feedback_restarted_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool mecanum_wheel_feedback_restarted_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
 int16_t mecanum_wheel_feedback_velocity_encode(double value);
 
 /**
@@ -2076,6 +2136,46 @@ bool mecanum_wheel_feedback_position_is_in_range(int32_t value);
  * @return true if in range, false otherwise.
  */
 bool mecanum_wheel_feedback_position_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t mecanum_wheel_feedback_sample_time_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double mecanum_wheel_feedback_sample_time_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool mecanum_wheel_feedback_sample_time_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool mecanum_wheel_feedback_sample_time_is_in_phys_range(double value);
 
 /**
  * Pack message ImuYawRate.

@@ -269,8 +269,10 @@ static bool equal_wheel_feedback(const void *a_p, const void *b_p)
         (a->armed == b->armed) &&
         (a->faulted == b->faulted) &&
         (a->limited == b->limited) &&
+        (a->restarted == b->restarted) &&
         (a->velocity == b->velocity) &&
-        (a->position == b->position);
+        (a->position == b->position) &&
+        (a->sample_time == b->sample_time);
 }
 
 static bool in_range_wheel_feedback(const void *msg_p)
@@ -282,8 +284,10 @@ static bool in_range_wheel_feedback(const void *msg_p)
         mecanum_wheel_feedback_armed_is_in_range(msg->armed) &&
         mecanum_wheel_feedback_faulted_is_in_range(msg->faulted) &&
         mecanum_wheel_feedback_limited_is_in_range(msg->limited) &&
+        mecanum_wheel_feedback_restarted_is_in_range(msg->restarted) &&
         mecanum_wheel_feedback_velocity_is_in_range(msg->velocity) &&
-        mecanum_wheel_feedback_position_is_in_range(msg->position);
+        mecanum_wheel_feedback_position_is_in_range(msg->position) &&
+        mecanum_wheel_feedback_sample_time_is_in_range(msg->sample_time);
 }
 
 static bool round_trip_wheel_feedback(const void *msg_p)
@@ -295,8 +299,10 @@ static bool round_trip_wheel_feedback(const void *msg_p)
         (mecanum_wheel_feedback_armed_encode(mecanum_wheel_feedback_armed_decode(msg->armed)) == msg->armed) &&
         (mecanum_wheel_feedback_faulted_encode(mecanum_wheel_feedback_faulted_decode(msg->faulted)) == msg->faulted) &&
         (mecanum_wheel_feedback_limited_encode(mecanum_wheel_feedback_limited_decode(msg->limited)) == msg->limited) &&
+        (mecanum_wheel_feedback_restarted_encode(mecanum_wheel_feedback_restarted_decode(msg->restarted)) == msg->restarted) &&
         (mecanum_wheel_feedback_velocity_encode(mecanum_wheel_feedback_velocity_decode(msg->velocity)) == msg->velocity) &&
-        (mecanum_wheel_feedback_position_encode(mecanum_wheel_feedback_position_decode(msg->position)) == msg->position);
+        (mecanum_wheel_feedback_position_encode(mecanum_wheel_feedback_position_decode(msg->position)) == msg->position) &&
+        (mecanum_wheel_feedback_sample_time_encode(mecanum_wheel_feedback_sample_time_decode(msg->sample_time)) == msg->sample_time);
 }
 
 static int unpack_imu_yaw_rate(void *dst_p, const uint8_t *src_p, size_t size)
@@ -797,111 +803,144 @@ static const struct mecanum_wheel_feedback_t mecanum_vector_expected_33 = {
     .armed = 0u,
     .faulted = 0u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = 0,
-    .position = 0
+    .position = 0,
+    .sample_time = 0u
 };
 
 /* WheelFeedback/armed-forward */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_34 = {
-    .crc = 138u,
+    .crc = 44u,
     .counter = 1u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = 12345,
-    .position = 123456789
+    .position = 123456,
+    .sample_time = 2469u
 };
 
 /* WheelFeedback/armed-reverse */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_35 = {
-    .crc = 249u,
+    .crc = 203u,
     .counter = 2u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = -12345,
-    .position = -987654321
+    .position = -98765,
+    .sample_time = 4000u
 };
 
 /* WheelFeedback/position-one */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_36 = {
-    .crc = 46u,
+    .crc = 116u,
     .counter = 3u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = 1,
-    .position = 1
+    .position = 1,
+    .sample_time = 1u
 };
 
 /* WheelFeedback/position-minus-one */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_37 = {
-    .crc = 176u,
+    .crc = 120u,
     .counter = 4u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = -1,
-    .position = -1
+    .position = -1,
+    .sample_time = 2u
 };
 
 /* WheelFeedback/wrap-before */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_38 = {
-    .crc = 241u,
+    .crc = 250u,
     .counter = 15u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 1u,
+    .restarted = 0u,
     .velocity = 32767,
-    .position = 2147483647
+    .position = 262143,
+    .sample_time = 8191u
 };
 
 /* WheelFeedback/wrap-after */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_39 = {
-    .crc = 128u,
+    .crc = 139u,
     .counter = 0u,
     .armed = 1u,
     .faulted = 0u,
     .limited = 1u,
+    .restarted = 0u,
     .velocity = 32767,
-    .position = (-2147483647 - 1)
+    .position = -262144,
+    .sample_time = 0u
 };
 
 /* WheelFeedback/min-velocity */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_40 = {
-    .crc = 162u,
+    .crc = 6u,
     .counter = 5u,
     .armed = 0u,
     .faulted = 0u,
     .limited = 1u,
+    .restarted = 0u,
     .velocity = -32767,
-    .position = 0
+    .position = 0,
+    .sample_time = 200u
 };
 
 /* WheelFeedback/faulted */
 static const struct mecanum_wheel_feedback_t mecanum_vector_expected_41 = {
-    .crc = 44u,
+    .crc = 70u,
     .counter = 6u,
     .armed = 0u,
     .faulted = 1u,
     .limited = 0u,
+    .restarted = 0u,
     .velocity = 0,
-    .position = 42
+    .position = 42,
+    .sample_time = 6000u
+};
+
+/* WheelFeedback/restarted */
+static const struct mecanum_wheel_feedback_t mecanum_vector_expected_42 = {
+    .crc = 44u,
+    .counter = 0u,
+    .armed = 0u,
+    .faulted = 0u,
+    .limited = 0u,
+    .restarted = 1u,
+    .velocity = 0,
+    .position = 0,
+    .sample_time = 0u
 };
 
 /* WheelFeedback/every-flag */
-static const struct mecanum_wheel_feedback_t mecanum_vector_expected_42 = {
-    .crc = 208u,
+static const struct mecanum_wheel_feedback_t mecanum_vector_expected_43 = {
+    .crc = 236u,
     .counter = 7u,
     .armed = 1u,
     .faulted = 1u,
     .limited = 1u,
+    .restarted = 1u,
     .velocity = 1000,
-    .position = 7
+    .position = 7,
+    .sample_time = 5000u
 };
 
 /* ImuYawRate/invalid-zero */
-static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_43 = {
+static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_44 = {
     .crc = 97u,
     .counter = 0u,
     .valid = 0u,
@@ -909,7 +948,7 @@ static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_43 = {
 };
 
 /* ImuYawRate/one-radps */
-static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_44 = {
+static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_45 = {
     .crc = 50u,
     .counter = 1u,
     .valid = 1u,
@@ -917,7 +956,7 @@ static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_44 = {
 };
 
 /* ImuYawRate/one-lsb */
-static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_45 = {
+static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_46 = {
     .crc = 54u,
     .counter = 2u,
     .valid = 1u,
@@ -925,7 +964,7 @@ static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_45 = {
 };
 
 /* ImuYawRate/max */
-static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_46 = {
+static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_47 = {
     .crc = 211u,
     .counter = 14u,
     .valid = 1u,
@@ -933,7 +972,7 @@ static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_46 = {
 };
 
 /* ImuYawRate/min */
-static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_47 = {
+static const struct mecanum_imu_yaw_rate_t mecanum_vector_expected_48 = {
     .crc = 149u,
     .counter = 15u,
     .valid = 1u,
@@ -1010,33 +1049,35 @@ static const struct mecanum_vector mecanum_vectors[] = {
     {"WheelFeedback/zero", 4u, 0x040u, 8u,
      {0x04u, 0x00u, 0x00u, 0x00u, 0x00u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_33},
     {"WheelFeedback/armed-forward", 4u, 0x041u, 8u,
-     {0x8Au, 0x11u, 0x39u, 0x30u, 0x15u, 0xCDu, 0x5Bu, 0x07u}, &mecanum_vector_expected_34},
+     {0x2Cu, 0x11u, 0x39u, 0x30u, 0x40u, 0xE2u, 0x29u, 0x4Du}, &mecanum_vector_expected_34},
     {"WheelFeedback/armed-reverse", 4u, 0x042u, 8u,
-     {0xF9u, 0x12u, 0xC7u, 0xCFu, 0x4Fu, 0x97u, 0x21u, 0xC5u}, &mecanum_vector_expected_35},
+     {0xCBu, 0x12u, 0xC7u, 0xCFu, 0x33u, 0x7Eu, 0x06u, 0x7Du}, &mecanum_vector_expected_35},
     {"WheelFeedback/position-one", 4u, 0x043u, 8u,
-     {0x2Eu, 0x13u, 0x01u, 0x00u, 0x01u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_36},
+     {0x74u, 0x13u, 0x01u, 0x00u, 0x01u, 0x00u, 0x08u, 0x00u}, &mecanum_vector_expected_36},
     {"WheelFeedback/position-minus-one", 4u, 0x043u, 8u,
-     {0xB0u, 0x14u, 0xFFu, 0xFFu, 0xFFu, 0xFFu, 0xFFu, 0xFFu}, &mecanum_vector_expected_37},
+     {0x78u, 0x14u, 0xFFu, 0xFFu, 0xFFu, 0xFFu, 0x17u, 0x00u}, &mecanum_vector_expected_37},
     {"WheelFeedback/wrap-before", 4u, 0x040u, 8u,
-     {0xF1u, 0x5Fu, 0xFFu, 0x7Fu, 0xFFu, 0xFFu, 0xFFu, 0x7Fu}, &mecanum_vector_expected_38},
+     {0xFAu, 0x5Fu, 0xFFu, 0x7Fu, 0xFFu, 0xFFu, 0xFBu, 0xFFu}, &mecanum_vector_expected_38},
     {"WheelFeedback/wrap-after", 4u, 0x040u, 8u,
-     {0x80u, 0x50u, 0xFFu, 0x7Fu, 0x00u, 0x00u, 0x00u, 0x80u}, &mecanum_vector_expected_39},
+     {0x8Bu, 0x50u, 0xFFu, 0x7Fu, 0x00u, 0x00u, 0x04u, 0x00u}, &mecanum_vector_expected_39},
     {"WheelFeedback/min-velocity", 4u, 0x04Fu, 8u,
-     {0xA2u, 0x45u, 0x01u, 0x80u, 0x00u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_40},
+     {0x06u, 0x45u, 0x01u, 0x80u, 0x00u, 0x00u, 0x40u, 0x06u}, &mecanum_vector_expected_40},
     {"WheelFeedback/faulted", 4u, 0x041u, 8u,
-     {0x2Cu, 0x26u, 0x00u, 0x00u, 0x2Au, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_41},
+     {0x46u, 0x26u, 0x00u, 0x00u, 0x2Au, 0x00u, 0x80u, 0xBBu}, &mecanum_vector_expected_41},
+    {"WheelFeedback/restarted", 4u, 0x044u, 8u,
+     {0x2Cu, 0x80u, 0x00u, 0x00u, 0x00u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_42},
     {"WheelFeedback/every-flag", 4u, 0x042u, 8u,
-     {0xD0u, 0x77u, 0xE8u, 0x03u, 0x07u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_42},
+     {0xECu, 0xF7u, 0xE8u, 0x03u, 0x07u, 0x00u, 0x40u, 0x9Cu}, &mecanum_vector_expected_43},
     {"ImuYawRate/invalid-zero", 5u, 0x050u, 4u,
-     {0x61u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_43},
+     {0x61u, 0x00u, 0x00u, 0x00u}, &mecanum_vector_expected_44},
     {"ImuYawRate/one-radps", 5u, 0x050u, 4u,
-     {0x32u, 0x11u, 0xD0u, 0x07u}, &mecanum_vector_expected_44},
+     {0x32u, 0x11u, 0xD0u, 0x07u}, &mecanum_vector_expected_45},
     {"ImuYawRate/one-lsb", 5u, 0x050u, 4u,
-     {0x36u, 0x12u, 0x01u, 0x00u}, &mecanum_vector_expected_45},
+     {0x36u, 0x12u, 0x01u, 0x00u}, &mecanum_vector_expected_46},
     {"ImuYawRate/max", 5u, 0x050u, 4u,
-     {0xD3u, 0x1Eu, 0xFFu, 0x7Fu}, &mecanum_vector_expected_46},
+     {0xD3u, 0x1Eu, 0xFFu, 0x7Fu}, &mecanum_vector_expected_47},
     {"ImuYawRate/min", 5u, 0x050u, 4u,
-     {0x95u, 0x1Fu, 0x01u, 0x80u}, &mecanum_vector_expected_47},
+     {0x95u, 0x1Fu, 0x01u, 0x80u}, &mecanum_vector_expected_48},
 };
 
 /* A scaled signal's physical value and the raw value its _encode() must give. */
@@ -1070,6 +1111,11 @@ static long encode_wheel_status_temperature(double value)
 static long encode_wheel_feedback_velocity(double value)
 {
     return (long)mecanum_wheel_feedback_velocity_encode(value);
+}
+
+static long encode_wheel_feedback_sample_time(double value)
+{
+    return (long)mecanum_wheel_feedback_sample_time_encode(value);
 }
 
 static long encode_imu_yaw_rate_yaw_rate(double value)
@@ -1166,6 +1212,20 @@ static const struct mecanum_scaled_vector mecanum_scaled_vectors[] = {
     {"WheelFeedback.Velocity/tie-minus-2.5", -0.0025, -3L, encode_wheel_feedback_velocity},
     {"WheelFeedback.Velocity/tie--32766.5", -32.7665, -32767L, encode_wheel_feedback_velocity},
     {"WheelFeedback.Velocity/above-tie-minus-0.5", -0.0004999999999999999, 0L, encode_wheel_feedback_velocity},
+    {"WheelFeedback.SampleTime/tie-0.5", 2.5e-05, 1L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/tie-1.5", 7.5e-05, 1L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/tie-2.5", 0.000125, 3L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/tie-4095.5", 0.204775, 4096L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/tie-8190.5", 0.409525, 8190L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/below-tie-0.5", 2.4999999999999998e-05, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/max", 0.40955, 8191L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/max-plus-0.4-lsb", 0.40957, 8191L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/min", 0.0, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/min-minus-0.4-lsb", -2e-05, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/zero", 0.0, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/plus-0.4-lsb", 2e-05, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/minus-0.4-lsb", -2e-05, 0L, encode_wheel_feedback_sample_time},
+    {"WheelFeedback.SampleTime/negative-zero", -0.0, 0L, encode_wheel_feedback_sample_time},
     {"ImuYawRate.YawRate/tie-0.5", 0.00025, 1L, encode_imu_yaw_rate_yaw_rate},
     {"ImuYawRate.YawRate/tie-1.5", 0.00075, 2L, encode_imu_yaw_rate_yaw_rate},
     {"ImuYawRate.YawRate/tie-2.5", 0.00125, 3L, encode_imu_yaw_rate_yaw_rate},
@@ -1192,7 +1252,7 @@ static const struct mecanum_scaled_vector mecanum_scaled_vectors[] = {
 static const struct mecanum_invalid_vector mecanum_invalid_vectors[] = {
     {"WheelCommand/bad-crc", 0x021u, 4u, {0x5Du, 0x11u, 0xE8u, 0x03u}, 'c'},
     {"WheelCommand/crc-of-another-node", 0x022u, 4u, {0x07u, 0x11u, 0xE8u, 0x03u}, 'c'},
-    {"WheelFeedback/flipped-position-bit", 0x042u, 8u, {0x55u, 0x12u, 0x05u, 0x00u, 0x4Du, 0x00u, 0x00u, 0x80u}, 'c'},
+    {"WheelFeedback/flipped-position-bit", 0x042u, 8u, {0xF1u, 0x12u, 0x05u, 0x00u, 0x4Du, 0x80u, 0x40u, 0x06u}, 'c'},
     {"EStop/bad-crc", 0x000u, 2u, {0x8Cu, 0x03u}, 'c'},
     {"WheelCommand/too-short", 0x021u, 3u, {0x07u, 0x11u, 0xE8u}, 'l'},
     {"WheelCommand/too-long", 0x021u, 5u, {0x07u, 0x11u, 0xE8u, 0x03u, 0x00u}, 'l'},

@@ -34,6 +34,17 @@ from mecanum_drive.sim.link import CanLink
 from mecanum_drive.sim.motor import Motor
 
 
+def default_clock(node_id: int) -> tuple[float, float]:
+    """A board's clock unless told otherwise: ``(offset at boot in s, drift in ppm)``.
+
+    Different for every node and never the simulator's own time, so that a host which used its
+    own clock for the boards' sample times would be caught: 1.37 ms + 0.53 ms per node id at
+    boot (not a whole number of 50 us ticks), and -30, -10, +10 or +30 ppm (a crystal's
+    tolerance).
+    """
+    return 0.00137 + 0.00053 * node_id, 20.0 * (node_id % 4) - 30.0
+
+
 @dataclass(frozen=True, slots=True)
 class BoardSnapshot:
     """The visible state of a board at one instant (board sign, wheel side).
@@ -69,6 +80,9 @@ class WheelBoard:
     :param max_speed_radps: the board's own clamp on commanded speeds, rad/s.
     :param firmware_version: ``(major, minor)`` reported in the status.
     :param readings: the healthy sensor readings of the status (voltage, temperature).
+    :param clock_offset_s: the board's clock at boot, s (None: :func:`default_clock`'s).
+    :param clock_drift_ppm: how fast the board's clock runs against the simulator's, ppm
+        (None: :func:`default_clock`'s).
     """
 
     def __init__(
@@ -83,6 +97,8 @@ class WheelBoard:
         max_speed_radps: float = math.inf,
         firmware_version: tuple[int, int] = (1, 0),
         readings: StatusReadings | None = None,
+        clock_offset_s: float | None = None,
+        clock_drift_ppm: float | None = None,
     ) -> None:
         if feedback_jitter_s < 0.0 or feedback_jitter_s >= firmware.feedback_period_s:
             raise ValueError(
@@ -90,6 +106,7 @@ class WheelBoard:
                 f"{firmware.feedback_period_s:g}), got {feedback_jitter_s!r}"
             )
         self.node_id = node_id
+        default_offset_s, default_drift_ppm = default_clock(node_id)
         self.hardware = SimulatedHardware(
             motor, rng, feedback_jitter_s=feedback_jitter_s, readings=readings
         )
@@ -101,6 +118,8 @@ class WheelBoard:
             self.hardware,
             max_speed_radps=max_speed_radps,
             firmware_version=firmware_version,
+            clock_offset_s=default_offset_s if clock_offset_s is None else clock_offset_s,
+            clock_drift_ppm=default_drift_ppm if clock_drift_ppm is None else clock_drift_ppm,
         )
         self._now_s: float | None = None
         self._down_until_s: float | None = None

@@ -23,7 +23,10 @@ silent, the model does this (docs/sim.md lists the same, the tests hold it to it
 * the e-stop and ``BoardControl`` counter checkers restart only at a reset, not at
   ``ClearFaults``;
 * readings and the measured speed are clamped to their DBC signal's range before encoding
-  (the signals saturate; :meth:`firmware_proto.codec.Codec.field_range`).
+  (the signals saturate; :meth:`firmware_proto.codec.Codec.field_range`);
+* the board's own clock (``SampleTime``, README "Clock rules for boards") reads
+  ``clock_offset_s`` at boot and runs ``clock_drift_ppm`` fast against the simulator's time, so
+  a host that stamps with its own clock cannot match it by accident.
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ from firmware_proto.messages import (
     WheelCommand,
     WheelFeedback,
     WheelStatus,
-    wrap_position_counts,
+    wrap_signed,
 )
 from mecanum_drive.config import FirmwareConfig
 
@@ -58,6 +61,8 @@ log = logging.getLogger(__name__)
 TIME_EPS_S = 1e-9
 #: Period of the firmware's speed loop, which steps the stop ramp down, s.
 SPEED_LOOP_PERIOD_S = 0.001
+#: Largest drift of the board's clock the model takes, ppm (a crystal is within +-100 ppm).
+MAX_CLOCK_DRIFT_PPM = 1000.0
 #: Rejected WheelCommand frames in a row that latch BAD_COMMAND_FRAMES [Frame checks].
 BAD_FRAMES_IN_A_ROW = 3
 #: Faults that stop the motor at once instead of by the stop ramp [Faults].
@@ -149,8 +154,18 @@ class WheelFirmware:
         *,
         max_speed_radps: float = math.inf,
         firmware_version: tuple[int, int] = (1, 0),
+        clock_offset_s: float = 0.0,
+        clock_drift_ppm: float = 0.0,
     ) -> None:
+        if not 0.0 <= clock_offset_s < 1e6:
+            raise ValueError(f"clock_offset_s must be in [0, 1e6) s, got {clock_offset_s!r}")
+        if not abs(clock_drift_ppm) <= MAX_CLOCK_DRIFT_PPM:
+            raise ValueError(
+                f"clock_drift_ppm must be within +-{MAX_CLOCK_DRIFT_PPM:g}, got {clock_drift_ppm!r}"
+            )
         self.node_id = node_id
+        self._clock_offset_s = clock_offset_s
+        self._clock_rate = 1.0 + clock_drift_ppm * 1e-6
         self._config = config
         self._codec = codec
         self._hardware = hardware
@@ -168,6 +183,11 @@ class WheelFirmware:
         self._voltage_range = codec.field_range(WheelStatus, "bus_voltage_v")
         self._current_range = codec.field_range(WheelStatus, "motor_current_a")
         self._temperature_range = codec.field_range(WheelStatus, "temperature_c")
+        # The wrapping fields' widths and the sample clock's tick, from the DBC.
+        signals = codec.signal_layouts(WheelFeedback)
+        self._position_bits = signals["Position"].length
+        self._sample_tick_s = signals["SampleTime"].scale
+        self._sample_wrap = signals["SampleTime"].raw_max + 1
         self._reset_state()
         # Until the first boot sets the schedules: both frames due at time 0.
         self._origin_s = 0.0
@@ -404,7 +424,7 @@ class WheelFirmware:
             self._latch(FaultFlags.COMMAND_TIMEOUT)
         out: list[Frame] = []
         if self._feedback_due_s <= due_s:
-            out.append(self._feedback_frame())
+            out.append(self._feedback_frame(now_s))
             self._stats.feedback_sent += 1
             self._feedback_slot += 1
             nominal_s = self._origin_s + self._feedback_slot * self._config.feedback_period_s
@@ -416,8 +436,17 @@ class WheelFirmware:
             self._status_due_s = self._origin_s + self._status_slot * self._config.status_period_s
         return out
 
-    def _feedback_frame(self) -> Frame:
-        """Encoder position (wrapping int32), measured speed (saturating), state bits."""
+    def sample_clock_ticks(self, now_s: float) -> int:
+        """The board's clock at ``now_s`` in whole ``SampleTime`` ticks since its last boot
+        (unwrapped): ``clock_offset_s`` at boot, then ``1 + clock_drift_ppm * 1e-6`` board
+        seconds per second of ``now_s``; floored, as a counter is."""
+        clock_s = self._clock_offset_s + (now_s - self._origin_s) * self._clock_rate
+        # (The 1e-6 tick absorbs float rounding of slot times that are whole ticks.)
+        return math.floor(clock_s / self._sample_tick_s + 1e-6)
+
+    def _feedback_frame(self, now_s: float) -> Frame:
+        """Encoder position (wrapping to the signal's width) and the board's clock when it was
+        read, measured speed (saturating), state bits (README "Clock rules for boards")."""
         flags = FeedbackFlags(0)
         if self._state is BoardState.ARMED:
             flags |= FeedbackFlags.ARMED
@@ -425,13 +454,17 @@ class WheelFirmware:
             flags |= FeedbackFlags.FAULT
         if self._limited and self._state is BoardState.ARMED:
             flags |= FeedbackFlags.LIMITED
+        ticks = self.sample_clock_ticks(now_s)
+        if ticks < self._sample_wrap:
+            flags |= FeedbackFlags.RESTARTED
         velocity_radps = self._hardware.measured_velocity_radps()
         msg = WheelFeedback(
             node_id=self.node_id,
-            position_counts=wrap_position_counts(self._hardware.encoder_counts()),
+            position_counts=wrap_signed(self._hardware.encoder_counts(), self._position_bits),
             velocity_radps=_clamp(velocity_radps, *self._velocity_range),
             flags=flags,
             counter=self._feedback_counter.next(),
+            sample_time_s=(ticks % self._sample_wrap) * self._sample_tick_s,
         )
         return Frame(*self._codec.encode(msg))
 

@@ -38,6 +38,7 @@ from firmware_proto.messages import (
     position_delta_counts,
     wrap_position_counts,
 )
+from firmware_proto.rounding import scaled_to_raw
 
 CODEC = default_codec()
 
@@ -63,10 +64,11 @@ messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(
         WheelFeedback,
         nodes,
-        st.integers(-(2**31), 2**31 - 1),
+        st.integers(-(2**18), 2**18 - 1),
         physical(-32.767, 32.767),
         flags_of(FeedbackFlags),
         counters,
+        physical(0.0, 0.40955),
     ),
     st.builds(
         WheelStatus,
@@ -90,6 +92,7 @@ messages: st.SearchStrategy[Message] = st.one_of(
 LSB = {
     (WheelCommand, "velocity_radps"): 0.001,
     (WheelFeedback, "velocity_radps"): 0.001,
+    (WheelFeedback, "sample_time_s"): 0.00005,
     (WheelStatus, "bus_voltage_v"): 0.25,
     (WheelStatus, "motor_current_a"): 0.25,
     (WheelStatus, "temperature_c"): 1.0,
@@ -120,7 +123,15 @@ def test_codec_round_trip_within_one_lsb(message: Message) -> None:
 def test_codec_matches_cantools_bit_placement(message: Message) -> None:
     frame_id, data = CODEC.encode(message)
     name = type(message).__name__
-    raw = bytearray(CODEC.database.encode_message(name, {**CODEC.to_signals(message), "Crc": 0}))
+    # Raw values rounded as the codec rounds (README "Rounding"): cantools' own scaling takes a
+    # tie to the even raw value (temperature 2.5 degC: 42, not 43), which is not what is
+    # compared here, the bit placement.
+    layouts = CODEC.signal_layouts(name)
+    signals = {
+        signal: scaled_to_raw(value, layouts[signal].scale, layouts[signal].offset)
+        for signal, value in CODEC.to_signals(message).items()
+    }
+    raw = bytearray(CODEC.database.encode_message(name, {**signals, "Crc": 0}, scaling=False))
     raw[0] = frame_crc(frame_id, bytes(raw))
     assert bytes(raw) == data
 
@@ -177,9 +188,19 @@ def test_codec_wheel_feedback_hand_computed() -> None:
     message = WheelFeedback(3, -2, 0.5, FeedbackFlags.ARMED | FeedbackFlags.LIMITED, 9)
     frame_id, data = CODEC.encode(message)
     # Byte 1: counter 9 | ARMED bit 12 | LIMITED bit 14 -> 0x09 | 0x10 | 0x40 = 0x59.
-    # Bytes 2-3: 500 = 0x01F4; bytes 4-7: -2 = 0xFFFFFFFE.
+    # Bytes 2-3: 500 = 0x01F4; bits 32-50: -2 as 19 bits = 0x7FFFE, SampleTime 0 in bits 51-63:
+    # bytes 4-7 = 0x0007FFFE little-endian.
     assert frame_id == 0x043
-    assert data[1:] == bytes([0x59, 0xF4, 0x01, 0xFE, 0xFF, 0xFF, 0xFF])
+    assert data[1:] == bytes([0x59, 0xF4, 0x01, 0xFE, 0xFF, 0x07, 0x00])
+
+
+def test_codec_wheel_feedback_position_and_sample_time_hand_computed() -> None:
+    message = WheelFeedback(0, 262_143, 0.0, FeedbackFlags.RESTARTED, 0, 0.40955)
+    _, data = CODEC.encode(message)
+    # Byte 1: RESTARTED is bit 15 -> 0x80.  Bits 32-50: 2**18 - 1 = 0x3FFFF; bits 51-63:
+    # 0.40955 s / 50 us = 8191 = 0x1FFF -> 0x1FFF << 19 | 0x3FFFF = 0xFFFBFFFF.
+    assert data[1:] == bytes([0x80, 0x00, 0x00, 0xFF, 0xFF, 0xFB, 0xFF])
+    assert CODEC.decode(0x040, data) == message
 
 
 def test_codec_wheel_status_hand_computed() -> None:
@@ -237,10 +258,12 @@ def test_codec_decode_errors_are_typed() -> None:
 
 
 def test_codec_reserved_bits_are_ignored() -> None:
-    frame_id, data = CODEC.encode(WheelFeedback(0, 5, 1.0, FeedbackFlags.ARMED, 3))
+    # (WheelFeedback's bit 15 was reserved until protocol 2 made it Restarted; ImuYawRate's
+    # bits 13-15 still are.)
+    frame_id, data = CODEC.encode(ImuYawRate(1.0, True, 3))
     body = bytes([0x00, data[1] | 0x80]) + data[2:]  # bit 15 is reserved
     decoded = CODEC.decode(frame_id, bytes([frame_crc(frame_id, body)]) + body[1:])
-    assert decoded == WheelFeedback(0, 5, 1.0, FeedbackFlags.ARMED, 3)
+    assert decoded == ImuYawRate(1.0, True, 3)
 
 
 def test_codec_accepts_bytearray_and_memoryview() -> None:
@@ -266,8 +289,9 @@ GOOD = WheelCommand(1, 1.0, CommandMode.VELOCITY, 0)
         replace(GOOD, counter=16),
         replace(GOOD, counter=1.5),  # type: ignore[arg-type]
         replace(GOOD, mode=7),  # type: ignore[arg-type]
-        WheelFeedback(0, 2**31, 0.0, FeedbackFlags(0), 0),
-        WheelFeedback(0, 0, 0.0, FeedbackFlags(8), 0),
+        WheelFeedback(0, 2**18, 0.0, FeedbackFlags(0), 0),
+        WheelFeedback(0, 0, 0.0, FeedbackFlags(16), 0),
+        WheelFeedback(0, 0, 0.0, FeedbackFlags(0), 0, 0.4096),
         WheelStatus(0, BoardState.IDLE, FaultFlags(0), 64.0, 0.0, 0.0, 1, 0, 0, 0),
         WheelStatus(0, BoardState.IDLE, FaultFlags(0), 24.0, 0.0, 0.0, 16, 0, 0, 0),
         WheelStatus(0, BoardState.IDLE, FaultFlags(0), 24.0, 0.0, 0.0, 1, 0, 256, 0),

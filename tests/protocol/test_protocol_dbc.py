@@ -88,7 +88,7 @@ def test_dbc_frame_info_reads_dlc_period_and_senders() -> None:
     assert info.cycle_time_s == pytest.approx(0.010)
     assert codec.frame_info(WheelCommand).dlc == 4
     assert codec.frame_info(EStop).send_type == "CyclicIfActive"
-    assert codec.protocol_version == 1
+    assert codec.protocol_version == 2
 
 
 def _broken(tmp_path: Path, old: str, new: str) -> Path:

@@ -59,6 +59,7 @@ GRID_SIGNALS: tuple[tuple[int, Message, str, str], ...] = (
     ),
     (4, WheelFeedback(0, 0, 0.0, FeedbackFlags(0), 0), "velocity_radps", "Velocity"),
     (5, ImuYawRate(0.0, True, 0), "yaw_rate_radps", "YawRate"),
+    (6, WheelFeedback(0, 0, 0.0, FeedbackFlags(0), 0), "sample_time_s", "SampleTime"),
 )
 
 

@@ -34,9 +34,12 @@ def test_vectors_cover_every_message_and_every_enum_value() -> None:
     assert seen["state"] == {"IDLE", "ARMED", "FAULT"}
     assert seen["action"] == {"ARM", "DISARM", "CLEAR_FAULTS"}
     assert len(seen["faults"]) == 7
-    assert seen["flags"] == {"ARMED", "FAULT", "LIMITED"}
-    positions = {v["fields"]["position_counts"] for v in VALID if v["message"] == "WheelFeedback"}
-    assert {2**31 - 1, -(2**31), -1} <= positions  # the wrap and a negative value
+    assert seen["flags"] == {"ARMED", "FAULT", "LIMITED", "RESTARTED"}
+    feedback = [v["fields"] for v in VALID if v["message"] == "WheelFeedback"]
+    positions = {f["position_counts"] for f in feedback}
+    assert {2**18 - 1, -(2**18), -1} <= positions  # the 19-bit wrap and a negative value
+    times = {f["sample_time_s"] for f in feedback}
+    assert {0.0, 0.00005, 0.40955} <= times  # zero, one tick, the last before the wrap
 
 
 @pytest.mark.parametrize("vector", VALID, ids=[v["name"] for v in VALID])

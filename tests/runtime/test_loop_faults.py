@@ -173,10 +173,13 @@ def test_a_process_stop_gives_one_stated_reason(
 
 
 def test_a_board_of_another_protocol_major_never_arms(robot_config: RobotConfig) -> None:
-    """Issue 14 defect 4: boards reporting FirmwareMajor 2 armed and drove, although
-    firmware_proto/README.md says a host rejects a board whose major differs."""
+    """Issue 14 defect 4: boards reporting another FirmwareMajor armed and drove, although
+    firmware_proto/README.md says a host rejects a board whose major differs.  Issue 15: a
+    board of protocol 1 (the old WheelFeedback layout, whose Position the host would misread)
+    is refused by a protocol-2 host, the reason naming the board and both versions."""
     board_codec = Codec.from_dbc()
-    board_codec.protocol_version = 2
+    assert board_codec.protocol_version == 2
+    board_codec.protocol_version = 1
     hw = SimPort(robot_config, board_codec=board_codec)
     loop = DriveLoop(robot_config, hw, clock=lambda: hw.now, realtime=False)
     for _ in range(20):
@@ -187,11 +190,11 @@ def test_a_board_of_another_protocol_major_never_arms(robot_config: RobotConfig)
         cycle(loop, hw)
         assert loop.state is DriveState.DISABLED
     assert loop.health().reason == (
-        "arm refused: front_left: firmware mismatch (WheelStatus: protocol major 2, expected "
-        "1 (the DBC's ProtocolVersion))"
+        "arm refused: front_left: firmware mismatch (WheelStatus: protocol major 1, expected "
+        "2 (the DBC's ProtocolVersion))"
     )
     assert hw.max_wheel_speed_radps() == 0.0
-    assert loop.health().boards[0].firmware_major == 2
+    assert loop.health().boards[0].firmware_major == 1
 
 
 def test_bus_off_faults_and_needs_clear_and_rearm_after_recovery(

@@ -34,6 +34,7 @@ from test_sim_frames import (
     parse_feedback,
     parse_status,
     wheel_command,
+    wrap19,
 )
 
 from firmware_proto.codec import Codec, default_codec
@@ -480,8 +481,9 @@ def test_board_feedback_jitter_delays_but_keeps_the_phase() -> None:
     assert delay.std() > 0.0003  # it really jitters (uniform on [0, 2 ms): sigma ~ 0.58 ms)
 
 
-def test_board_position_wraps_modulo_2_32() -> None:
-    # 2^24 counts/rev x 1000 gear / 2 pi = 2.67e9 counts per wheel rad: 1 rad/s wraps in 1.6 s.
+def test_board_position_wraps_modulo_2_19() -> None:
+    # 2^24 counts/rev x 1000 gear / 2 pi = 2.67e9 counts per wheel rad: past 2^32 in 1.6 s.
+    # (Protocol 1 carried the count modulo 2^32; protocol 2's Position is 19 bits.)
     cpr = (1 << 24) * 1000.0 / (2 * math.pi)
     bench = Bench(cpr=cpr, tau_s=0.001)
     bench.arm(0.0)
@@ -491,7 +493,7 @@ def test_board_position_wraps_modulo_2_32() -> None:
     _, fb = bench.feedback[-1]
     true_counts = math.floor(bench.board.motor.angle_rad * cpr)
     assert true_counts > 1 << 32  # it did wrap
-    assert fb.position_counts == ((true_counts + (1 << 31)) % (1 << 32)) - (1 << 31)
+    assert fb.position_counts == wrap19(true_counts)
 
 
 def test_board_rejected_frames_wrap_modulo_256() -> None:

@@ -23,6 +23,7 @@ from test_sim_frames import (
     parse_feedback,
     parse_status,
     wheel_command,
+    wrap19,
 )
 
 from firmware_proto.codec import default_codec
@@ -101,7 +102,7 @@ def test_firmware_reports_what_its_board_reads_saturated_to_the_dbc_ranges() -> 
     assert [round(t, 9) for t, _ in frames] == [0.0, 0.0]
     feedback = parse_feedback(*frames[0][1])
     status = parse_status(*frames[1][1])
-    assert (feedback.position_counts, feedback.velocity_radps) == (5, -32.767)  # int32 wraps
+    assert (feedback.position_counts, feedback.velocity_radps) == (5, -32.767)  # 19 bits wrap
     assert (status.bus_voltage_v, status.motor_current_a, status.temperature_c) == (
         63.75,
         31.75,
@@ -179,3 +180,42 @@ def test_firmware_halt_turns_the_power_stage_off() -> None:
         0.0,
     )
     assert not firmware.ramping
+
+
+def test_firmware_position_is_the_count_modulo_2_19_signed() -> None:
+    board = FakeBoard(counts=(1 << 18) + 3)  # just past the largest: wraps to the most negative
+    feedback = parse_feedback(*run(booted(board), 0.0)[0][1])
+    assert feedback.position_counts == -(1 << 18) + 3 == wrap19(board.counts)
+
+
+def test_firmware_sample_time_is_its_own_clock_from_boot_with_offset_and_drift() -> None:
+    """SampleTime: ``offset + (t - boot) * (1 + ppm * 1e-6)``, floored to 50 us, modulo 2^13;
+    RESTARTED until the first wrap."""
+    firmware = WheelFirmware(
+        NODE, FW, default_codec(), FakeBoard(), clock_offset_s=0.00123, clock_drift_ppm=100.0
+    )
+    firmware.boot(5.0)
+    frames = [(t, parse_feedback(*f)) for t, f in run(firmware, 5.5) if is_feedback(f[0])]
+    ticks = {round(t - 5.0, 6): (fb.sample_ticks, fb.restarted) for t, fb in frames}
+    # At boot: 1.23 ms = 24.6 ticks -> 24.  At 10 ms: 1.23 + 10 * 1.0001 = 11.231 ms -> 224.
+    assert ticks[0.0] == (24, True)
+    assert ticks[0.01] == (224, True)
+    # At 400 ms: 1.23 + 400.04 = 401.27 ms -> 8025; at 410 ms: 411.271 ms -> 8225 = 8192 + 33.
+    assert ticks[0.4] == (8025, True)
+    assert ticks[0.41] == (33, False)
+    assert all(not restarted for t, (_, restarted) in ticks.items() if t >= 0.41)
+
+
+def test_firmware_sample_time_restarts_at_a_reboot() -> None:
+    firmware = booted(FakeBoard())
+    run(firmware, 1.0)
+    firmware.boot(1.003)
+    first = parse_feedback(*run(firmware, 1.003)[0][1])
+    assert (first.sample_ticks, first.restarted) == (0, True)
+    assert firmware.sample_clock_ticks(1.013) == 200
+
+
+@pytest.mark.parametrize("kwargs", [{"clock_offset_s": -1.0}, {"clock_drift_ppm": 2000.0}])
+def test_firmware_refuses_an_impossible_clock(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match="clock_"):
+        WheelFirmware(NODE, FW, default_codec(), FakeBoard(), **kwargs)

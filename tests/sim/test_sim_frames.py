@@ -65,6 +65,21 @@ class Feedback:
     limited: bool
     velocity_radps: float
     position_counts: int
+    restarted: bool = False
+    sample_ticks: int = 0
+
+
+#: WheelFeedback's wrapping fields: Position is bits 32-50 (signed), SampleTime bits 51-63
+#: (unsigned, 50 us per tick).
+POSITION_BITS = 19
+SAMPLE_TICK_S = 50e-6
+SAMPLE_WRAP = 1 << 13
+
+
+def wrap19(counts: int) -> int:
+    """An unbounded count as the 19-bit Position field carries it."""
+    half = 1 << (POSITION_BITS - 1)
+    return (counts + half) % (2 * half) - half
 
 
 @dataclass(frozen=True)
@@ -88,7 +103,7 @@ def parse_feedback(arbitration_id: int, data: bytes) -> Feedback:
     assert WHEEL_FEEDBACK_BASE <= arbitration_id < WHEEL_FEEDBACK_BASE + 16
     assert len(data) == 8, data.hex()
     assert crc_ok(arbitration_id, data), f"bad CRC {data.hex()}"
-    velocity_raw, position = struct.unpack_from("<hi", data, 2)
+    velocity_raw, tail = struct.unpack_from("<hI", data, 2)
     return Feedback(
         node=arbitration_id - WHEEL_FEEDBACK_BASE,
         counter=data[1] & 0xF,
@@ -96,7 +111,9 @@ def parse_feedback(arbitration_id: int, data: bytes) -> Feedback:
         faulted=bool(data[1] & 0x20),
         limited=bool(data[1] & 0x40),
         velocity_radps=velocity_raw / 1e3,
-        position_counts=position,
+        position_counts=wrap19(tail & ((1 << POSITION_BITS) - 1)),
+        restarted=bool(data[1] & 0x80),
+        sample_ticks=tail >> POSITION_BITS,
     )
 
 
@@ -159,13 +176,16 @@ def test_sim_frames_helpers_match_the_codec() -> None:
     fb_id, fb_data = codec.encode(
         WheelFeedback(
             node_id=1,
-            position_counts=-123456789,
+            position_counts=-123456,
             velocity_radps=3.25,
-            flags=FeedbackFlags.ARMED | FeedbackFlags.LIMITED,
+            flags=FeedbackFlags.ARMED | FeedbackFlags.LIMITED | FeedbackFlags.RESTARTED,
             counter=11,
+            sample_time_s=0.31415,
         )
     )
-    assert parse_feedback(fb_id, fb_data) == Feedback(1, 11, True, False, True, 3.25, -123456789)
+    assert parse_feedback(fb_id, fb_data) == Feedback(
+        1, 11, True, False, True, 3.25, -123456, True, 6283
+    )
     st_id, st_data = codec.encode(
         WheelStatus(
             node_id=3,

@@ -37,6 +37,15 @@ static bool at_or_before(uint32_t a, uint32_t b)
 /* Helpers                                                                                    */
 /* ------------------------------------------------------------------------------------------ */
 
+int32_t board_wrap_position(int32_t counts)
+{
+    uint32_t modulus = 1u << BOARD_POSITION_BITS;
+    uint32_t low = (uint32_t)counts & (modulus - 1u); /* modulo 2^19, well defined on uint32 */
+
+    /* the upper half of the modulus is the negative half of the signed field */
+    return low >= (modulus >> 1) ? (int32_t)low - (int32_t)modulus : (int32_t)low;
+}
+
 double board_saturate(double value, double minimum, double maximum)
 {
     if (value != value) { /* NaN: a broken sensor reads as zero, never as a huge value */
@@ -266,13 +275,30 @@ static void on_frame(board_t *board, uint32_t stamp_us, uint32_t id, const uint8
 /* Cyclic frames [Cyclic frames from the board]                                               */
 /* ------------------------------------------------------------------------------------------ */
 
-/* Encoder position (wrapping int32), measured speed (saturating), state bits. */
+/* The sample clock at now_us, in SampleTime ticks since boot (saturating at the first
+ * value past one wrap: all the board needs is the tick modulo the wrap and whether it wrapped). */
+static uint32_t sample_clock_ticks(board_t *board)
+{
+    uint32_t elapsed = (board->now_us - board->sample_clock_us) / BOARD_SAMPLE_TIME_LSB_US;
+
+    board->sample_clock_us += elapsed * BOARD_SAMPLE_TIME_LSB_US;
+    board->sample_ticks += elapsed;
+    if (board->sample_ticks > BOARD_SAMPLE_TIME_WRAP) {
+        /* keep the phase, stop counting: one wrap is all the Restarted bit needs */
+        board->sample_ticks = BOARD_SAMPLE_TIME_WRAP + (board->sample_ticks % BOARD_SAMPLE_TIME_WRAP);
+    }
+    return board->sample_ticks;
+}
+
+/* Encoder position (wrapping to 19 bits) and the time it was latched, measured speed
+ * (saturating), state bits. */
 static void send_feedback(board_t *board)
 {
     struct mecanum_wheel_feedback_t msg;
     uint8_t data[MECANUM_WHEEL_FEEDBACK_LENGTH];
     uint32_t id = MECANUM_FRAME_ID(MECANUM_WHEEL_FEEDBACK_FRAME_ID, board->node_id);
     double velocity = board->hal.encoder_velocity_radps(board->hal.context);
+    uint32_t ticks;
 
     (void)mecanum_wheel_feedback_init(&msg);
     msg.counter = mecanum_counter_next(&board->feedback_counter);
@@ -283,7 +309,11 @@ static void send_feedback(board_t *board)
         velocity, mecanum_wheel_feedback_velocity_decode(MECANUM_WHEEL_FEEDBACK_VELOCITY_RAW_MIN),
         mecanum_wheel_feedback_velocity_decode(MECANUM_WHEEL_FEEDBACK_VELOCITY_RAW_MAX));
     msg.velocity = mecanum_wheel_feedback_velocity_encode(velocity);
-    msg.position = board->hal.encoder_counts(board->hal.context);
+    /* The position and its time are latched together: the encoder read, then the clock. */
+    msg.position = board_wrap_position(board->hal.encoder_counts(board->hal.context));
+    ticks = sample_clock_ticks(board);
+    msg.sample_time = (uint16_t)(ticks % BOARD_SAMPLE_TIME_WRAP);
+    msg.restarted = ticks < BOARD_SAMPLE_TIME_WRAP ? 1u : 0u;
     (void)mecanum_wheel_feedback_pack(data, &msg, sizeof(data));
     board->stats.feedback_sent++;
     send(board, id, data, (uint8_t)sizeof(data));
@@ -470,6 +500,8 @@ void board_boot(board_t *board, uint32_t now_us)
     board->reject_streak = 0u;
     memset(&board->stats, 0, sizeof(board->stats));
     board->now_us = now_us;
+    board->sample_clock_us = now_us; /* the sample clock restarts at 0 at every boot */
+    board->sample_ticks = 0u;
     board->next_tick_us = now_us + BOARD_SPEED_LOOP_PERIOD_US;
     board->next_feedback_us = now_us; /* both frames due at once */
     board->next_status_us = now_us;

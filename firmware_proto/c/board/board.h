@@ -40,6 +40,12 @@
  * reference model's; 1000 * 1e-6 would not be). */
 #define BOARD_SPEED_LOOP_PERIOD_US (1000u)
 #define BOARD_SPEED_LOOP_PERIOD_S (0.001)
+/* WheelFeedback.SampleTime: one tick in microseconds (the DBC's scale, 5E-05 s) and the number
+ * of ticks before it wraps (2^13, its width); test_board.c checks both against the codec. */
+#define BOARD_SAMPLE_TIME_LSB_US (50u)
+#define BOARD_SAMPLE_TIME_WRAP (8192u)
+/* WheelFeedback.Position: a signed 19-bit field (the low 19 bits of the count). */
+#define BOARD_POSITION_BITS (19u)
 /* Rejected WheelCommand frames in a row that latch BAD_COMMAND_FRAMES [Frame checks]. */
 #define BOARD_BAD_FRAMES_IN_A_ROW (3u)
 /* Frames the receive queue holds between two board_step() calls (a power of two). */
@@ -160,6 +166,11 @@ typedef struct {
     board_stats_t stats;
 
     uint32_t now_us; /* the board's time: the last time it was advanced to */
+    /* The WheelFeedback sample clock [Cyclic frames from the board]: whole SampleTime ticks
+     * since boot, counted from sample_clock_us (ticks are taken off the microsecond clock as
+     * they pass, so the 32-bit microsecond wrap never shows); saturates once past one wrap. */
+    uint32_t sample_clock_us;
+    uint32_t sample_ticks;
     uint32_t next_tick_us;
     uint32_t next_feedback_us;
     uint32_t next_status_us;
@@ -200,6 +211,10 @@ void board_filter_ids(uint8_t node_id, uint32_t ids[BOARD_FILTER_COUNT]);
 
 /* A physical value saturated to what a signal can carry: [minimum, maximum], NaN -> 0. */
 double board_saturate(double value, double minimum, double maximum);
+
+/* An encoder count as WheelFeedback.Position carries it: its low BOARD_POSITION_BITS bits, read
+ * as two's complement (the count modulo 2^19, in -2^18..2^18-1). */
+int32_t board_wrap_position(int32_t counts);
 
 board_state_t board_state(const board_t *board);
 uint8_t board_faults(const board_t *board);

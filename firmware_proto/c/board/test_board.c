@@ -676,19 +676,62 @@ static void test_cyclic_feedback_every_period_in_every_state(void)
     fake.counts = INT32_MAX;
     fake.velocity_radps = 40.0;
     board_step(&board, 100u * MS);
-    EXPECT(last_feedback(&fb) && fb.position == INT32_MAX && fb.velocity == 32767);
+    /* INT32_MAX = 0x7FFFFFFF: its low 19 bits 0x7FFFF are -1 as a signed 19-bit field */
+    EXPECT(last_feedback(&fb) && fb.position == -1 && fb.velocity == 32767);
     EXPECT(fb.counter == 10u);
     fake.counts = INT32_MIN;
     fake.velocity_radps = -0.0025; /* a tie: -3 mrad/s */
     board_latch(&board, BOARD_FAULT_ENCODER);
     board_step(&board, 110u * MS);
-    EXPECT(last_feedback(&fb) && fb.position == INT32_MIN && fb.velocity == -3);
+    /* INT32_MIN = 0x80000000: its low 19 bits are 0 */
+    EXPECT(last_feedback(&fb) && fb.position == 0 && fb.velocity == -3);
     EXPECT(fb.faulted == 1u && fb.armed == 0u);
     fake.velocity_radps = NAN;
     board_step(&board, 120u * MS);
     EXPECT(last_feedback(&fb) && fb.velocity == 0);
     board_step(&board, 180u * MS);
     EXPECT(last_feedback(&fb) && fb.counter == 2u); /* 18 frames: the counter wrapped */
+}
+
+static void test_cyclic_position_wraps_to_the_signed_19_bit_field(void)
+{
+    begin("cyclic: Position is the count modulo 2^19, signed, as the DBC declares it", 0u);
+    EXPECT(board_wrap_position(0) == 0 && board_wrap_position(-1) == -1);
+    EXPECT(board_wrap_position(262143) == 262143);   /* 2^18 - 1: the largest */
+    EXPECT(board_wrap_position(262144) == -262144);  /* 2^18 wraps to the smallest */
+    EXPECT(board_wrap_position(-262145) == 262143);
+    EXPECT(board_wrap_position(INT32_MAX) == -1 && board_wrap_position(INT32_MIN) == 0);
+    EXPECT(mecanum_wheel_feedback_position_is_in_range(board_wrap_position(262144)));
+    EXPECT(!mecanum_wheel_feedback_position_is_in_range(262144));
+}
+
+static void test_cyclic_sample_time_counts_50_us_ticks_from_boot_and_wraps(void)
+{
+    struct mecanum_wheel_feedback_t fb;
+    uint32_t start = 0xFFFFFFFFu - 25u * MS; /* the microsecond clock wraps 25 ms after boot */
+
+    begin("cyclic: SampleTime in 50 us from boot, wrapping at 409.6 ms, Restarted until then",
+          start);
+    /* the constants are the DBC's: one tick is SampleTime's scale, the wrap its raw range */
+    EXPECT(fabs(mecanum_wheel_feedback_sample_time_decode(1u) - 50e-6) < 1e-15);
+    EXPECT(MECANUM_WHEEL_FEEDBACK_SAMPLE_TIME_RAW_MAX + 1u == BOARD_SAMPLE_TIME_WRAP);
+    board_step(&board, start);
+    EXPECT(last_feedback(&fb) && fb.sample_time == 0u && fb.restarted == 1u);
+    board_step(&board, start + 30u * MS); /* across the microsecond wrap: 600 ticks */
+    EXPECT(last_feedback(&fb) && fb.sample_time == 600u && fb.restarted == 1u);
+    board_step(&board, start + 400u * MS);
+    EXPECT(last_feedback(&fb) && fb.sample_time == 8000u && fb.restarted == 1u);
+    board_step(&board, start + 410u * MS); /* 8200 ticks: wrapped, no longer restarted */
+    EXPECT(last_feedback(&fb) && fb.sample_time == 8u && fb.restarted == 0u);
+    board_step(&board, start + 4990u * MS);
+    fake.count = 0u; /* the fake's log holds 512 frames: keep only what comes next */
+    board_step(&board, start + 5000u * MS); /* 100000 ticks = 12 wraps + 1696 */
+    EXPECT(last_feedback(&fb) && fb.sample_time == 1696u && fb.restarted == 0u);
+    board_boot(&board, start + 5003u * MS); /* a reset: the clock restarts, Restarted again */
+    board_step(&board, start + 5003u * MS);
+    EXPECT(last_feedback(&fb) && fb.sample_time == 0u && fb.restarted == 1u);
+    board_step(&board, start + 5013u * MS);
+    EXPECT(last_feedback(&fb) && fb.sample_time == 200u && fb.restarted == 1u);
 }
 
 static void test_cyclic_status_readings_version_and_rejected_modulo_256(void)
@@ -827,6 +870,8 @@ int main(void)
     test_estop_that_meets_a_full_queue_is_acted_on();
     test_faults_immediate_or_ramped_stop_and_bits_in_every_status();
     test_cyclic_feedback_every_period_in_every_state();
+    test_cyclic_position_wraps_to_the_signed_19_bit_field();
+    test_cyclic_sample_time_counts_50_us_ticks_from_boot_and_wraps();
     test_cyclic_status_readings_version_and_rejected_modulo_256();
     test_cyclic_schedule_is_absolute_and_survives_clock_wrap();
     test_cyclic_a_full_mailbox_drops_and_counts();

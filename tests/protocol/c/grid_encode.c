@@ -2,7 +2,7 @@
  * Encodes physical values with the generated C codec, for tests/protocol/test_protocol_rounding.py.
  *
  * Reads lines "SIGNAL VALUE" from stdin (SIGNAL: 0 VelocitySetpoint, 1 BusVoltage,
- * 2 MotorCurrent, 3 Temperature, 4 Velocity, 5 YawRate; VALUE as printed by Python's repr())
+ * 2 MotorCurrent, 3 Temperature, 4 Velocity, 5 YawRate, 6 SampleTime; VALUE as printed by Python's repr())
  * and prints, per line, the frame in hex: the signal's message with every other signal as the
  * test's template, packed and protected (CRC) exactly as a board or host would send it.
  */
@@ -58,11 +58,15 @@ int main(void)
             }
             length = mecanum_wheel_status_pack(data, &st, sizeof(data));
             mecanum_e2e_protect(MECANUM_WHEEL_STATUS_FRAME_ID, data, 8u, 0u);
-        } else if (signal == 4) {
+        } else if (signal == 4 || signal == 6) {
             struct mecanum_wheel_feedback_t fb;
 
             mecanum_wheel_feedback_init(&fb);
-            fb.velocity = mecanum_wheel_feedback_velocity_encode(value);
+            if (signal == 4) {
+                fb.velocity = mecanum_wheel_feedback_velocity_encode(value);
+            } else {
+                fb.sample_time = mecanum_wheel_feedback_sample_time_encode(value);
+            }
             length = mecanum_wheel_feedback_pack(data, &fb, sizeof(data));
             mecanum_e2e_protect(MECANUM_WHEEL_FEEDBACK_FRAME_ID, data, 8u, 0u);
         } else if (signal == 5) {
