@@ -16,6 +16,11 @@ the IMU), refused and repeated ones included, to the windowed supervision
 numbered, go out with every snapshot.  SocketCAN's error frames set the controller's error
 state (error-warning, error-passive, bus-off, restarted) and count bus-off events.
 
+The feedback's wrapping fields are unwrapped here, per board (:class:`FeedbackUnwrapper`,
+firmware_proto/README.md "Clock rules for boards"): the 19-bit ``Position`` into the int32
+wrapping ``FeedbackSample.position_counts`` the odometry takes deltas of, and the 13-bit
+``SampleTime`` into ``FeedbackSample.board_time_s``, seconds on that board's clock.
+
 Threading: one thread calls :meth:`FrameReceiver.receive`; another may call
 :meth:`FrameReceiver.snapshot`, which copies the dicts (each copy is atomic under the GIL) and
 never sees a half-built sample (samples are immutable).
@@ -32,7 +37,14 @@ import can
 from firmware_proto.codec import Codec, default_codec
 from firmware_proto.counter import AliveCounterChecker, CounterStatus
 from firmware_proto.errors import ProtocolError
-from firmware_proto.messages import ImuYawRate, WheelFeedback, WheelStatus
+from firmware_proto.messages import (
+    FeedbackFlags,
+    ImuYawRate,
+    WheelFeedback,
+    WheelStatus,
+    wrap_position_counts,
+    wrap_signed,
+)
 from mecanum_drive.bus.port import FeedbackSample, ImuSample, LinkStats, RxSnapshot, StatusSample
 from mecanum_drive.command.supervision import Arrival, StreamKind
 from mecanum_drive.config import RobotConfig
@@ -115,6 +127,79 @@ class FrameKind(enum.Enum):
 
 
 @dataclass(slots=True)
+class _BoardTrack:
+    """What :class:`FeedbackUnwrapper` remembers of one board's last feedback."""
+
+    raw_ticks: int  # SampleTime as sent, in ticks
+    raw_position: int  # Position as sent (signed, wrapping)
+    restarted: bool  # RESTARTED as sent
+    stamp_s: float  # the host's stamp of that frame
+    ticks: int  # the unwrapped board clock, ticks
+    position: int  # the unwrapped position, counts
+
+
+class FeedbackUnwrapper:
+    """The wrapping ``Position`` and ``SampleTime`` of each board's feedback, unwrapped.
+
+    Per board, on the board's own time base (README "Clock rules for boards"):
+
+    * the sample clock advances by ``(raw - last) mod 2**13`` ticks, exact while two frames
+      are less than one wrap (409.6 ms) apart, and the position by the signed 19-bit
+      difference, exact while the wheel turns less than 2**18 counts between them (0.88 s at
+      the wire's top speed, 32.767 rad/s with a 57,344-count wheel revolution);
+    * **a gap** longer than one wrap on the host's stamps: how many wraps the board's clock
+      made is taken from the host's gap (the nearest whole number), not from the frame alone;
+      the position keeps its modular difference;
+    * **a reboot** (``RESTARTED`` set again, or the sample time going back while it is set):
+      the board's clock and count restarted at 0, so the clock goes on from the last sample by
+      the host's gap (at least one tick: it never goes back) and the position restarts at the
+      board's count, as the board reports it.
+
+    The first frame of a board starts its clock at the frame's ``SampleTime`` and its position
+    at the frame's ``Position``.  Pure: the caller gives every stamp.
+
+    :param codec: the codec whose DBC gives the fields' widths and the tick.
+    """
+
+    def __init__(self, codec: Codec) -> None:
+        signals = codec.signal_layouts(WheelFeedback)
+        self._position_bits = signals["Position"].length
+        self._tick_s = signals["SampleTime"].scale
+        self._wrap_ticks = signals["SampleTime"].raw_max + 1
+        self._tracks: dict[Wheel, _BoardTrack] = {}
+        #: Resynchronisations so far, by cause ("gap", "reboot"), for tests and diagnostics.
+        self.resyncs: dict[str, int] = {"gap": 0, "reboot": 0}
+
+    def update(self, wheel: Wheel, feedback: WheelFeedback, stamp_s: float) -> tuple[int, float]:
+        """Take one accepted frame of ``wheel`` stamped ``stamp_s`` (host clock, s); return its
+        position (int32 wrapping counts) and its board time (s, unwrapped)."""
+        raw_ticks = round(feedback.sample_time_s / self._tick_s)
+        restarted = FeedbackFlags.RESTARTED in feedback.flags
+        last = self._tracks.get(wheel)
+        if last is None:
+            ticks, position = raw_ticks, feedback.position_counts
+        else:
+            gap_s = stamp_s - last.stamp_s
+            step = (raw_ticks - last.raw_ticks) % self._wrap_ticks
+            moved = wrap_signed(feedback.position_counts - last.raw_position, self._position_bits)
+            if restarted and (not last.restarted or raw_ticks < last.raw_ticks):
+                self.resyncs["reboot"] += 1
+                ticks = last.ticks + max(1, round(gap_s / self._tick_s))
+                position = feedback.position_counts
+            elif gap_s >= self._wrap_ticks * self._tick_s:
+                self.resyncs["gap"] += 1
+                wraps = max(0, round((gap_s / self._tick_s - step) / self._wrap_ticks))
+                ticks = last.ticks + step + wraps * self._wrap_ticks
+                position = last.position + moved
+            else:
+                ticks, position = last.ticks + step, last.position + moved
+        self._tracks[wheel] = _BoardTrack(
+            raw_ticks, feedback.position_counts, restarted, stamp_s, ticks, position
+        )
+        return wrap_position_counts(position), ticks * self._tick_s
+
+
+@dataclass(slots=True)
 class TxCounters:
     """Send-side counters of a port; written by the sending (loop) thread only."""
 
@@ -173,6 +258,8 @@ class FrameReceiver:
         self._decode_errors: dict[str, int] = {}
         self._arrivals: deque[Arrival] = deque(maxlen=ARRIVAL_WINDOW)
         self._next_seq = 0
+        self.unwrapper = FeedbackUnwrapper(self._codec)
+        """Unwraps each board's position and sample time (receive thread only)."""
 
     def receive(
         self, msg: can.Message, now_s: float, bus_stamp_s: float | None = None
@@ -215,13 +302,15 @@ class FrameReceiver:
                 return kind
             if bus_stamp_s is None:
                 rx.reader_stamped += 1
+            position_counts, board_time_s = self.unwrapper.update(wheel, decoded, stamp_s)
             self._feedback[wheel] = FeedbackSample(
-                decoded.position_counts,
+                position_counts,
                 decoded.velocity_radps,
                 decoded.flags,
                 decoded.counter,
                 now_s,
                 bus_stamp_s,
+                board_time_s,
             )
             return kind
         if isinstance(decoded, ImuYawRate):

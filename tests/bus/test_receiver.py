@@ -4,6 +4,7 @@ explicit times); and the live port's bus filters let through every frame the rec
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterator
 
 import can
@@ -218,3 +219,150 @@ def test_can_port_receives_the_imu(board_bus: tuple[RobotConfig, can.BusABC]) ->
         assert imu.yaw_rate_radps == pytest.approx(-0.5, abs=1e-3)
     finally:
         hw.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# Position and SampleTime unwrapped per board (firmware_proto/README.md "Clock rules for boards")
+# ------------------------------------------------------------------------------------------------
+
+TICK_S = 50e-6  # SampleTime's LSB
+WRAP_TICKS = 1 << 13  # SampleTime wraps at 8192 ticks = 409.6 ms
+HALF_POSITION = 1 << 18  # Position is signed 19-bit
+
+
+def _stamped(
+    node: int,
+    counts: int,
+    ticks: int,
+    counter: int,
+    *,
+    restarted: bool = False,
+) -> can.Message:
+    """A feedback frame whose Position and SampleTime are what the wire carries (wrapped)."""
+    flags = FeedbackFlags.ARMED | (FeedbackFlags.RESTARTED if restarted else FeedbackFlags(0))
+    position = (counts + HALF_POSITION) % (2 * HALF_POSITION) - HALF_POSITION
+    sample_time_s = (ticks % WRAP_TICKS) * TICK_S
+    return _frame(WheelFeedback(node, position, 0.0, flags, counter % 16, sample_time_s))
+
+
+def _board(rx: FrameReceiver) -> tuple[int, float]:
+    fb = rx.snapshot(0.0, TxCounters()).feedback[Wheel.REAR_LEFT]
+    assert fb.board_time_s is not None
+    return fb.position_counts, fb.board_time_s
+
+
+def test_receiver_unwraps_position_and_sample_time_across_their_wraps(
+    robot_config: RobotConfig,
+) -> None:
+    """10 ms frames (200 ticks) of a wheel turning 100,000 counts per frame: Position wraps
+    every 5.2 frames, SampleTime every 41; the host sees the unwrapped count and clock."""
+    rx = FrameReceiver(robot_config)
+    start_counts, start_ticks = HALF_POSITION - 50_000, WRAP_TICKS - 300
+    for k in range(100):
+        counts, ticks = start_counts + 100_000 * k, start_ticks + 200 * k
+        rx.receive(_stamped(2, counts, ticks, k), 1.0 + 0.01 * k)
+        position, board_time_s = _board(rx)
+        # The first frame starts both at what it carries (the count as signed 19-bit).
+        assert position == counts
+        assert board_time_s == pytest.approx(ticks * TICK_S, abs=1e-12)
+    assert rx.unwrapper.resyncs == {"gap": 0, "reboot": 0}
+
+
+def test_receiver_position_keeps_the_int32_wrap_the_odometry_expects(
+    robot_config: RobotConfig,
+) -> None:
+    rx = FrameReceiver(robot_config)
+    counts = 2**31 - 150_000  # the board's own count near the int32 limit
+    for k in range(4):
+        rx.receive(_stamped(2, counts + 100_000 * k, 200 * k, k), 1.0 + 0.01 * k)
+    position, _ = _board(rx)
+    # Started at the frame's 19-bit value, then +300,000: the int32 folding of that.
+    first = (counts + HALF_POSITION) % (2 * HALF_POSITION) - HALF_POSITION
+    assert position == first + 300_000
+
+
+def test_receiver_late_frame_keeps_the_boards_interval(robot_config: RobotConfig) -> None:
+    """Issue 15: a frame the host stamps 35 ms late (a busy reader, no bus stamp) still has its
+    board time on schedule: the interval is the board's 10 ms, not the host's 45 ms."""
+    rx = FrameReceiver(robot_config)
+    rx.receive(_stamped(2, 0, 1000, 0), 1.000)
+    _, first_s = _board(rx)
+    rx.receive(_stamped(2, 500, 1200, 1), 1.045)  # sampled at 1.010, read at 1.045
+    _, late_s = _board(rx)
+    rx.receive(_stamped(2, 1000, 1400, 2), 1.046)  # sampled at 1.020, read right after
+    _, next_s = _board(rx)
+    assert late_s - first_s == pytest.approx(0.010, abs=1e-12)
+    assert next_s - late_s == pytest.approx(0.010, abs=1e-12)
+
+
+def test_receiver_board_clock_is_the_boards_not_the_hosts(robot_config: RobotConfig) -> None:
+    """A board whose clock runs 100 ppm fast and starts at an arbitrary tick: the intervals
+    are the board's (the host's stamps only resolve whole wraps)."""
+    rx = FrameReceiver(robot_config)
+    for k in range(300):
+        board_ticks = 5000 + math.floor(k * 200 * 1.0001)
+        rx.receive(_stamped(2, 0, board_ticks, k), 7.0 + 0.01 * k)
+    _, board_time_s = _board(rx)
+    assert board_time_s == pytest.approx((5000 + math.floor(299 * 200 * 1.0001)) * TICK_S)
+
+
+def test_receiver_resynchronises_after_a_reboot(robot_config: RobotConfig) -> None:
+    """A reboot shows as RESTARTED set again (the board's first 409.6 ms): its clock and count
+    restarted at 0.  The board time goes on by the host's gap, never back; the position
+    restarts at the board's count, as protocol 1's int32 did."""
+    rx = FrameReceiver(robot_config)
+    for k in range(100):  # a board up for long: RESTARTED clear
+        rx.receive(_stamped(2, 1000 * k, 3000 + 200 * k, k), 1.0 + 0.01 * k)
+    _, before_s = _board(rx)
+    rx.receive(_stamped(2, 0, 0, 0, restarted=True), 2.05)  # rebooted; first frame 60 ms later
+    position, after_s = _board(rx)
+    assert position == 0
+    assert after_s - before_s == pytest.approx(0.06, abs=TICK_S)
+    rx.receive(_stamped(2, 40, 200, 1, restarted=True), 2.06)
+    position, next_s = _board(rx)
+    assert (position, next_s - after_s) == (40, pytest.approx(0.010, abs=1e-12))
+    assert rx.unwrapper.resyncs["reboot"] == 1
+
+
+def test_receiver_a_reboot_within_the_first_wrap_is_seen_by_the_time_going_back(
+    robot_config: RobotConfig,
+) -> None:
+    rx = FrameReceiver(robot_config)
+    for k in range(10):  # just booted: RESTARTED set, ticks since boot
+        rx.receive(_stamped(2, 10 * k, 200 * k, k, restarted=True), 1.0 + 0.01 * k)
+    rx.receive(_stamped(2, 0, 40, 0, restarted=True), 1.2)  # rebooted again: 40 < 1800
+    position, _ = _board(rx)
+    assert position == 0
+    assert rx.unwrapper.resyncs["reboot"] == 1
+
+
+def test_receiver_resynchronises_after_a_gap_longer_than_the_wrap(
+    robot_config: RobotConfig,
+) -> None:
+    """1.3 s without a frame (3.17 wraps): the host's gap says how many wraps the board clock
+    made; within one wrap the frame's own ticks are exact.  The position's modular difference
+    still holds (the wheel turned 150,000 < 2^18 counts)."""
+    rx = FrameReceiver(robot_config)
+    rx.receive(_stamped(2, 0, 100, 0), 1.0)
+    _, before_s = _board(rx)
+    gap_ticks = 26_000  # 1.3 s on the board
+    rx.receive(_stamped(2, 150_000, 100 + gap_ticks, 1), 2.3 + 0.03)  # host stamp 30 ms late
+    position, after_s = _board(rx)
+    assert after_s - before_s == pytest.approx(gap_ticks * TICK_S, abs=1e-12)
+    assert position == 150_000
+    assert rx.unwrapper.resyncs == {"gap": 1, "reboot": 0}
+
+
+def test_receiver_unwraps_each_board_on_its_own(robot_config: RobotConfig) -> None:
+    rx = FrameReceiver(robot_config)
+    rx.receive(_stamped(2, 5, 100, 0), 1.0)  # rear_left
+    rx.receive(_stamped(0, -7, 8000, 0), 1.0)  # front_left
+    rx.receive(_stamped(2, 10, 300, 1), 1.01)
+    rx.receive(_stamped(0, -3, 8200, 1), 1.01)  # front_left's clock wrapped, not rear_left's
+    snap = rx.snapshot(0.0, TxCounters()).feedback
+    assert snap[Wheel.REAR_LEFT].board_time_s == pytest.approx(300 * TICK_S)
+    assert snap[Wheel.FRONT_LEFT].board_time_s == pytest.approx(8200 * TICK_S)
+    assert (snap[Wheel.REAR_LEFT].position_counts, snap[Wheel.FRONT_LEFT].position_counts) == (
+        10,
+        -3,
+    )
