@@ -137,9 +137,9 @@ scenarios:
     detect: [loop]
     bound: [loop, hard_stop]
   - name: wrong firmware major
-    modes: [in_process]  # `mecanum-drive sim` reports the DBC's major; in process a robot of major 2
-    fault: {firmware_major: {major: 2}}
-    expect: {state: DISABLED, reason: '^arm refused: \w+: firmware mismatch \(WheelStatus: protocol major 2'}
+    modes: [in_process]  # `mecanum-drive sim` reports the DBC's major; in process a robot of major 1
+    fault: {firmware_major: {major: 1}}  # protocol 1: the WheelFeedback layout before SampleTime
+    expect: {state: DISABLED, reason: '^arm refused: \w+: firmware mismatch \(WheelStatus: protocol major 1, expected 2'}
     bound: [none]
   - name: bus-off
     # With processes, socketcan only: its error filter delivers error frames whatever the id

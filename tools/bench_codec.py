@@ -64,7 +64,7 @@ SAMPLES: dict[str, Message] = {
     "WheelStatus": WheelStatus(
         1, BoardState.ARMED, FaultFlags.UNDER_VOLTAGE, 24.25, -3.5, 41.0, 1, 2, 17, 5
     ),
-    "WheelFeedback": WheelFeedback(3, -123_456_789, 12.345, FeedbackFlags.ARMED, 11),
+    "WheelFeedback": WheelFeedback(3, -123_456, 12.345, FeedbackFlags.ARMED, 11, 0.2),
     "ImuYawRate": ImuYawRate(0.25, True, 4),
 }
 
@@ -78,12 +78,15 @@ _REG = tuple(crc.data_id_register(i) for i in range(0x800))
 _MODES = (CommandMode.HOLD, CommandMode.VELOCITY, *([None] * 14))
 _STATES = (BoardState.IDLE, BoardState.ARMED, BoardState.FAULT, None)
 _ACTIONS = (None, BoardAction.ARM, BoardAction.DISARM, BoardAction.CLEAR_FAULTS, *([None] * 12))
-_FB_FLAGS = tuple(FeedbackFlags(i) for i in range(8))
+_FB_FLAGS = tuple(FeedbackFlags(i) for i in range(16))
 _FAULTS = tuple(FaultFlags(i) for i in range(128))
 _B = struct.Struct("<B")
 _BH = struct.Struct("<Bh")
 _BB = struct.Struct("<BB")
-_BhI = struct.Struct("<Bhi")
+_BhI = struct.Struct("<BhI")
+#: WheelFeedback bits 32-63: Position (signed 19 bits), then SampleTime (13 bits of 50 us).
+_POSITION_MASK = (1 << 19) - 1
+_POSITION_HALF = 1 << 18
 _STATUS = struct.Struct("<BBBBbBB")
 
 
@@ -110,6 +113,12 @@ def _scaled(value: float, inverse: int, lo: int, hi: int) -> int:
     return raw
 
 
+def _feedback_tail(position_counts: int, sample_time_s: float) -> int:
+    if not -_POSITION_HALF <= position_counts < _POSITION_HALF:
+        raise ValueError("range")
+    return position_counts & _POSITION_MASK | _scaled(sample_time_s, 20000, 0, 8191) << 19
+
+
 def s_encode(m: Any) -> tuple[int, bytes]:
     """Encode any message with hand-written struct code (dispatch on the class, as a user would)."""
     cls = m.__class__
@@ -121,7 +130,7 @@ def s_encode(m: Any) -> tuple[int, bytes]:
         body = _BhI.pack(
             m.counter | int(m.flags) << 4,
             _scaled(m.velocity_radps, 1000, -32767, 32767),
-            m.position_counts,
+            _feedback_tail(m.position_counts, m.sample_time_s),
         )
     elif cls is WheelStatus:
         fid = 0x030 + m.node_id
@@ -158,10 +167,13 @@ def s_decode(fid: int, data: bytes) -> Message:
             raise ValueError("range")
         return WheelCommand(fid & 0xF, raw / 1000, mode, b1 & 0xF)
     if kind == 4:
-        b1, raw, position = _BhI.unpack(_checked(fid, data, 8))
+        b1, raw, tail = _BhI.unpack(_checked(fid, data, 8))
         if raw == -32768:
             raise ValueError("range")
-        return WheelFeedback(fid & 0xF, position, raw / 1000, _FB_FLAGS[b1 >> 4 & 7], b1 & 0xF)
+        position = (tail & _POSITION_MASK ^ _POSITION_HALF) - _POSITION_HALF
+        return WheelFeedback(
+            fid & 0xF, position, raw / 1000, _FB_FLAGS[b1 >> 4], b1 & 0xF, (tail >> 19) * 0.00005
+        )
     if kind == 3:
         b1, faults, rejected, volt, amp, temp, fw = _STATUS.unpack(_checked(fid, data, 8))
         state = _STATES[b1 >> 4 & 3]
