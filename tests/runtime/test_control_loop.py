@@ -35,6 +35,8 @@ from mecanum_drive.runtime.loop import DriveLoop
 from tests.helpers import wait_for
 
 _channels = itertools.count()
+#: The major a board of this protocol reports (the DBC's ProtocolVersion).
+MAJOR = default_codec().protocol_version
 
 
 class FakeHardware:
@@ -68,7 +70,16 @@ class FakeHardware:
         status = {
             w: StatusSample(
                 WheelStatus(
-                    self.cfg.wheels[w].node_id, state, FaultFlags(0), 24.0, 0.5, 30.0, 1, 0, 0, 0
+                    self.cfg.wheels[w].node_id,
+                    state,
+                    FaultFlags(0),
+                    24.0,
+                    0.5,
+                    30.0,
+                    MAJOR,
+                    0,
+                    0,
+                    0,
                 ),
                 seen,
             )
@@ -320,7 +331,8 @@ def test_can_port_receives_decodes_and_counts(
     try:
         send(board_bus, WheelFeedback(2, -123456, 1.5, FeedbackFlags.ARMED, 0))
         send(
-            board_bus, WheelStatus(2, BoardState.ARMED, FaultFlags(0), 24.0, 1.0, 35.0, 1, 0, 0, 0)
+            board_bus,
+            WheelStatus(2, BoardState.ARMED, FaultFlags(0), 24.0, 1.0, 35.0, MAJOR, 0, 0, 0),
         )
         assert wait_for(lambda: Wheel.REAR_LEFT in hw.snapshot().status)
         snap = hw.snapshot()
