@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from test_sim_frames import (
@@ -39,8 +40,10 @@ from test_sim_frames import (
 
 from firmware_proto.codec import Codec, default_codec
 from firmware_proto.messages import FaultFlags
-from mecanum_drive.config import FirmwareConfig
-from mecanum_drive.sim.board import WheelBoard
+from mecanum_drive.bus.receiver import FrameReceiver, TxCounters
+from mecanum_drive.config import FirmwareConfig, RobotConfig
+from mecanum_drive.core.wheels import Wheel
+from mecanum_drive.sim.board import WheelBoard, default_clock
 from mecanum_drive.sim.motor import Motor, MotorParams
 
 NODE = 1
@@ -527,3 +530,41 @@ def test_board_repeated_arm_while_armed_changes_nothing() -> None:
     assert bench.board.state.name == "ARMED"
     bench.run(0.111)  # 0.01 + 0.1 s after the last valid command, not after the late Arm
     assert bench.board.faults == FaultFlags.COMMAND_TIMEOUT
+
+
+def test_board_default_clocks_differ_per_node_and_from_the_simulators() -> None:
+    clocks = [default_clock(node) for node in range(4)]
+    assert len({offset for offset, _ in clocks}) == 4
+    assert len({drift for _, drift in clocks}) == 4
+    assert all(offset > 0.0 and drift != 0.0 for offset, drift in clocks)
+
+
+def test_board_sample_time_through_the_receiver_is_the_boards_clock(
+    robot_config: RobotConfig,
+) -> None:
+    """Issue 15: the host's stamps late by up to 40 ms (a busy reader), the board's own clock
+    1.90 ms ahead at boot and 10 ppm fast (node 1's default): the receiver's board time is the
+    board's, to the tick, and a frame read late keeps its 10 ms interval."""
+    bench = Bench()  # node 1: front_right in config/robot.yaml
+    bench.run(2.0)
+    offset_s, drift_ppm = default_clock(NODE)
+    rx = FrameReceiver(robot_config)
+    latency = np.random.default_rng(7).uniform(0.0, 0.04, len(bench.raw))
+    stamp_s = 0.0
+    board_times = []
+    for (t, arbitration_id, data), late_s in zip(bench.raw, latency, strict=True):
+        if not is_feedback(arbitration_id):
+            continue
+        stamp_s = max(stamp_s, t + late_s)  # read in order, each up to 40 ms late
+        rx.receive(
+            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False), stamp_s
+        )
+        sample = rx.snapshot(0.0, TxCounters()).feedback[Wheel.FRONT_RIGHT]
+        assert sample.board_time_s is not None
+        board_times.append((t, sample.board_time_s))
+    assert len(board_times) == 201  # 0, 10, ..., 2000 ms
+    for t, board_time_s in board_times:
+        expected_ticks = math.floor((offset_s + t * (1 + drift_ppm * 1e-6)) / 50e-6 + 1e-6)
+        assert board_time_s == pytest.approx(expected_ticks * 50e-6, abs=1e-12)
+    intervals = np.diff([b for _, b in board_times])
+    assert np.all(np.abs(intervals - 0.010) <= 50e-6)  # one tick of flooring, never the host's
