@@ -21,7 +21,9 @@ from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 class FeedbackSample:
     """The newest WheelFeedback of one board, as received.
 
-    :param position_counts: raw encoder counts, board sign, int32 wrapping.
+    :param position_counts: raw encoder counts, board sign, int32 wrapping: the receiver sums
+        the wire's 19-bit differences (:class:`~mecanum_drive.bus.receiver.FeedbackUnwrapper`),
+        so deltas of two samples of one board are the counts moved between them.
     :param velocity_radps: measured wheel speed, board sign.
     :param stamp_s: host monotonic time the reader got the frame (what staleness is
         measured against: a frame the host was slow to read is not the board's fault).
@@ -30,7 +32,9 @@ class FeedbackSample:
         was taken, as closely as the host knows it: see :attr:`sample_s`.
     :param board_time_s: the board's own clock when it took the sample, seconds, unwrapped per
         board by the receiver (one time base per board, not the host's), or None when the frame
-        carries none.  Differences of two samples of one board are the measurement interval.
+        carries none.  Differences of two samples of one board are the measurement interval
+        (to one 50 us tick; across a gap of 409.6 ms or more, or a reboot, the host's gap
+        instead: firmware_proto/README.md "Clock rules for boards").
     """
 
     position_counts: int
