@@ -157,8 +157,6 @@ class WheelFirmware:
         clock_offset_s: float = 0.0,
         clock_drift_ppm: float = 0.0,
     ) -> None:
-        if not 0.0 <= clock_offset_s < 1e6:
-            raise ValueError(f"clock_offset_s must be in [0, 1e6) s, got {clock_offset_s!r}")
         if not abs(clock_drift_ppm) <= MAX_CLOCK_DRIFT_PPM:
             raise ValueError(
                 f"clock_drift_ppm must be within +-{MAX_CLOCK_DRIFT_PPM:g}, got {clock_drift_ppm!r}"
@@ -188,6 +186,10 @@ class WheelFirmware:
         self._position_bits = signals["Position"].length
         self._sample_tick_s = signals["SampleTime"].scale
         self._sample_wrap = signals["SampleTime"].raw_max + 1
+        # The clock reads a few ticks at boot, never a wrap (README "Clock rules for boards").
+        wrap_s = self._sample_wrap * self._sample_tick_s
+        if not 0.0 <= clock_offset_s < wrap_s:
+            raise ValueError(f"clock_offset_s must be in [0, {wrap_s:g}) s, got {clock_offset_s!r}")
         self._reset_state()
         # Until the first boot sets the schedules: both frames due at time 0.
         self._origin_s = 0.0

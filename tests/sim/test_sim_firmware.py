@@ -215,7 +215,9 @@ def test_firmware_sample_time_restarts_at_a_reboot() -> None:
     assert firmware.sample_clock_ticks(1.013) == 200
 
 
-@pytest.mark.parametrize("kwargs", [{"clock_offset_s": -1.0}, {"clock_drift_ppm": 2000.0}])
+@pytest.mark.parametrize(
+    "kwargs", [{"clock_offset_s": -1.0}, {"clock_offset_s": 0.4096}, {"clock_drift_ppm": 2000.0}]
+)
 def test_firmware_refuses_an_impossible_clock(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="clock_"):
         WheelFirmware(NODE, FW, default_codec(), FakeBoard(), **kwargs)
