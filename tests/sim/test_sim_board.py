@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from test_sim_frames import (
@@ -34,12 +35,15 @@ from test_sim_frames import (
     parse_feedback,
     parse_status,
     wheel_command,
+    wrap19,
 )
 
 from firmware_proto.codec import Codec, default_codec
 from firmware_proto.messages import FaultFlags
-from mecanum_drive.config import FirmwareConfig
-from mecanum_drive.sim.board import WheelBoard
+from mecanum_drive.bus.receiver import FrameReceiver, TxCounters
+from mecanum_drive.config import FirmwareConfig, RobotConfig
+from mecanum_drive.core.wheels import Wheel
+from mecanum_drive.sim.board import WheelBoard, default_clock
 from mecanum_drive.sim.motor import Motor, MotorParams
 
 NODE = 1
@@ -480,8 +484,9 @@ def test_board_feedback_jitter_delays_but_keeps_the_phase() -> None:
     assert delay.std() > 0.0003  # it really jitters (uniform on [0, 2 ms): sigma ~ 0.58 ms)
 
 
-def test_board_position_wraps_modulo_2_32() -> None:
-    # 2^24 counts/rev x 1000 gear / 2 pi = 2.67e9 counts per wheel rad: 1 rad/s wraps in 1.6 s.
+def test_board_position_wraps_modulo_2_19() -> None:
+    # 2^24 counts/rev x 1000 gear / 2 pi = 2.67e9 counts per wheel rad: past 2^32 in 1.6 s.
+    # (Protocol 1 carried the count modulo 2^32; protocol 2's Position is 19 bits.)
     cpr = (1 << 24) * 1000.0 / (2 * math.pi)
     bench = Bench(cpr=cpr, tau_s=0.001)
     bench.arm(0.0)
@@ -491,7 +496,7 @@ def test_board_position_wraps_modulo_2_32() -> None:
     _, fb = bench.feedback[-1]
     true_counts = math.floor(bench.board.motor.angle_rad * cpr)
     assert true_counts > 1 << 32  # it did wrap
-    assert fb.position_counts == ((true_counts + (1 << 31)) % (1 << 32)) - (1 << 31)
+    assert fb.position_counts == wrap19(true_counts)
 
 
 def test_board_rejected_frames_wrap_modulo_256() -> None:
@@ -525,3 +530,41 @@ def test_board_repeated_arm_while_armed_changes_nothing() -> None:
     assert bench.board.state.name == "ARMED"
     bench.run(0.111)  # 0.01 + 0.1 s after the last valid command, not after the late Arm
     assert bench.board.faults == FaultFlags.COMMAND_TIMEOUT
+
+
+def test_board_default_clocks_differ_per_node_and_from_the_simulators() -> None:
+    clocks = [default_clock(node) for node in range(4)]
+    assert len({offset for offset, _ in clocks}) == 4
+    assert len({drift for _, drift in clocks}) == 4
+    assert all(offset > 0.0 and drift != 0.0 for offset, drift in clocks)
+
+
+def test_board_sample_time_through_the_receiver_is_the_boards_clock(
+    robot_config: RobotConfig,
+) -> None:
+    """Issue 15: the host's stamps late by up to 40 ms (a busy reader), the board's own clock
+    1.90 ms ahead at boot and 10 ppm fast (node 1's default): the receiver's board time is the
+    board's, to the tick, and a frame read late keeps its 10 ms interval."""
+    bench = Bench()  # node 1: front_right in config/robot.yaml
+    bench.run(2.0)
+    offset_s, drift_ppm = default_clock(NODE)
+    rx = FrameReceiver(robot_config)
+    latency = np.random.default_rng(7).uniform(0.0, 0.04, len(bench.raw))
+    stamp_s = 0.0
+    board_times = []
+    for (t, arbitration_id, data), late_s in zip(bench.raw, latency, strict=True):
+        if not is_feedback(arbitration_id):
+            continue
+        stamp_s = max(stamp_s, t + late_s)  # read in order, each up to 40 ms late
+        rx.receive(
+            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False), stamp_s
+        )
+        sample = rx.snapshot(0.0, TxCounters()).feedback[Wheel.FRONT_RIGHT]
+        assert sample.board_time_s is not None
+        board_times.append((t, sample.board_time_s))
+    assert len(board_times) == 201  # 0, 10, ..., 2000 ms
+    for t, board_time_s in board_times:
+        expected_ticks = math.floor((offset_s + t * (1 + drift_ppm * 1e-6)) / 50e-6 + 1e-6)
+        assert board_time_s == pytest.approx(expected_ticks * 50e-6, abs=1e-12)
+    intervals = np.diff([b for _, b in board_times])
+    assert np.all(np.abs(intervals - 0.010) <= 50e-6)  # one tick of flooring, never the host's
