@@ -58,6 +58,8 @@ def _synthetic_recording(
                     velocity_radps=wcfg.direction * float(speeds[i]),
                     flags=FeedbackFlags.ARMED,
                     counter=k % 16,
+                    # The board's clock (protocol 2), wrapping as the field does.
+                    sample_time_s=round((k * period) % 0.4096, 5),
                 )
             )
             frames.append(_rx(fid, data, t + 1e-4 * i))
