@@ -158,3 +158,4 @@ sim:
   imu_noise_radps: 0.002      # chassis IMU (only with firmware.imu_period_s): 1-sigma noise
   imu_bias_radps: 0.0         # and constant bias of its yaw rate
   truth_step_s: 0.001         # ground-truth step while a wheel changes speed (path accuracy vs CPU)
+  lateral_skid: 0.0           # rollers' sideways skid: true vy = (1 - this) x the wheels' (0..0.5; ~0.12 real)

@@ -1,5 +1,5 @@
-# Traction loss: the rear-left wheel spins on a slippery patch (the ground follows a quarter of
-# its rolling speed), then the front-right motor trips on over-current.
+# Traction loss: the rear-left wheel is on a slippery patch (a quarter of its traction) while
+# the three others grip and set the motion, then the front-right motor trips on over-current.
 name: wheel-slip
 description: rear_left slips for 2 s, then front_right latches over-current
 events:

@@ -305,6 +305,9 @@ class SimConfig:
     #: wheel changes speed (a steady robot is integrated in one exact step).  The motors are
     #: integrated in closed form whatever it is; only the truth's path is approximated.
     truth_step_s: float = bounded(0.001, gt=0.0, le=0.05)
+    #: Lateral roller skid f: the body's true lateral velocity is (1 - f) times what the
+    #: gripping wheels' kinematics give (mecanum users report strafing 11-12 % short: ~0.12).
+    lateral_skid: float = bounded(0.0, ge=0.0, le=0.5)
 
 
 @dataclass(frozen=True, slots=True)

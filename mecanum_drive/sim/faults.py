@@ -75,14 +75,19 @@ class FreezeEncoder:
 
 @dataclass(frozen=True, slots=True)
 class Slip:
-    """The wheel turns but the ground follows only ``ground_fraction`` of its rolling speed."""
+    """The wheel's contact keeps only ``ground_fraction`` of its traction (1 grips, 0 none).
+
+    Below 1 the wheel slips: the gripping wheels set the body's motion (three are enough) and
+    this one only what they leave open (docs/sim.md, "Traction"); its encoder keeps turning with
+    its motor, so where it turns otherwise than the body lets it, the encoders disagree.
+    """
 
     wheel: Wheel
     ground_fraction: float = bounded(ge=0.0, le=1.0)
     duration_s: float | None = bounded(None, gt=0.0)
 
     def describe(self) -> str:
-        return f"slip, ground follows {self.ground_fraction:g}{_for(self.duration_s)}"
+        return f"slip, traction {self.ground_fraction:g}{_for(self.duration_s)}"
 
 
 @dataclass(frozen=True, slots=True)

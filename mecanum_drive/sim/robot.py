@@ -4,13 +4,16 @@ Pure and deterministic: time is the explicit ``now_s`` of :meth:`SimulatedRobot.
 :meth:`SimulatedRobot.receive` (non-decreasing, any origin; the first call powers the boards up).
 The same seed and the same calls give the same frames, bit for bit.
 
-Ground truth (docs/sim.md, "Ground truth"): over each interval (at most ``sim.truth_step_s``,
-default 1 ms, and split at every event) each wheel's *ground* speed is the mean
-of its rolling speed times its ground fraction (1 without slip), in the "positive rolls forward"
-sign (``wheel = direction * board``); the least-squares forward kinematics of the configured
-geometry (nominal radius times ``radius_scale``) gives the body twist, and
-:func:`mecanum_drive.core.se2.integrate` moves the pose exactly on the arc of that twist.  When the
-wheel speeds keep their ratios within an interval (the four motors respond alike) this is exact,
+Ground truth (docs/sim.md, "Ground truth" and "Traction"): over each interval (at most
+``sim.truth_step_s``, default 1 ms, and split at every event) each wheel's mean rolling speed, in
+the "positive rolls forward" sign (``wheel = direction * board``), goes through the traction map
+of :mod:`mecanum_drive.sim.traction`: the gripping wheels set the body twist (the least-squares
+forward kinematics of the configured geometry, nominal radius times ``radius_scale``, when all four
+grip), a slipping wheel (``Slip``) only what they leave open, and no wheel at all leaves the body
+coasting.  The lateral velocity is then ``1 - sim.lateral_skid`` of that (the rollers skid
+sideways), and :func:`mecanum_drive.core.se2.integrate` moves the pose exactly on the arc of the
+twist.  A slipping wheel's encoder turns with its motor, whatever the ground does.  When the wheel
+speeds keep their ratios within an interval (the four motors respond alike) this is exact,
 whatever the step size.
 """
 
@@ -49,6 +52,7 @@ from mecanum_drive.sim.firmware import Frame
 from mecanum_drive.sim.imu import ImuSensor
 from mecanum_drive.sim.motor import Motor, MotorParams
 from mecanum_drive.sim.scenario import Scenario, ScenarioEvent
+from mecanum_drive.sim.traction import traction_map
 
 log = logging.getLogger(__name__)
 
@@ -60,8 +64,10 @@ SIM_FIRMWARE_MINOR = 0
 class WheelTruth:
     """What one wheel and its board really do (wheel sign: positive rolls forward).
 
-    :param speed_radps: rolling speed of the wheel, rad/s.
-    :param ground_speed_radps: the part of it the ground follows, rad/s.
+    :param speed_radps: rolling speed of the wheel, rad/s (what its encoder follows).
+    :param ground_speed_radps: the speed the ground moves under it, as the rolling speed that
+        would follow it (inverse kinematics of the true twist), rad/s; the difference to
+        ``speed_radps`` is the contact's slip.
     :param target_radps: the speed the board drives towards, rad/s.
     :param angle_rad: true wheel angle since power-up, rad.
     :param encoder_counts: what the board's encoder reads (board sign, int32 as on the wire).
@@ -76,6 +82,7 @@ class WheelTruth:
     target_radps: float
     angle_rad: float
     encoder_counts: int
+    #: The contact's traction (1 grips, below 1 slips; ``Slip.ground_fraction``).
     ground_fraction: float
     encoder_frozen: bool
     down: bool
@@ -178,12 +185,19 @@ class SimulatedRobot:
             )
         self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
         self._fraction = np.ones(len(WHEEL_ORDER))
-        #: Board angle -> ground angle of each wheel: direction times ground fraction.
-        self._ground_gain = [float(d) for d in self._direction]
+        self._direction_gain = [float(d) for d in self._direction]
         self._truth_step_s = cfg.sim.truth_step_s
         # (A hair of tolerance: k steps must not split into one step + 1e-19 s.)
         self._chunk_max_s = self._truth_step_s * (1.0 + 1e-6)
-        self._forward_rows = [[float(x) for x in row] for row in self.kinematics.forward_matrix]
+        #: What the rollers keep of the lateral velocity (docs/sim.md, "Lateral skid").
+        self._lateral_keep = 1.0 - cfg.sim.lateral_skid
+        #: The chassis as a uniform rectangle over the wheel contacts: rho^2 = (lx^2 + ly^2) / 3,
+        #: only used where the body coasts.
+        self._gyration_radius_m = math.sqrt((geo.half_wheelbase_m**2 + geo.half_track_m**2) / 3.0)
+        self._twist = Twist(0.0, 0.0, 0.0)
+        self._rolling_rows: list[list[float]] = []
+        self._coast_rows: list[list[float]] | None = None
+        self._update_traction()
         self._pose = Pose2D.origin()
         self._distance_m = 0.0
         self._now_s: float | None = None
@@ -291,16 +305,32 @@ class SimulatedRobot:
     def pose(self) -> Pose2D:
         return self._pose
 
+    def rolling_speeds(self) -> np.ndarray[tuple[int], np.dtype[np.float64]]:
+        """Instantaneous rolling speeds of the wheels, rad/s, in WHEEL_ORDER (wheel sign)."""
+        result: np.ndarray[tuple[int], np.dtype[np.float64]] = (
+            np.array([b.motor.velocity_radps for b in self._board_list]) * self._direction
+        )
+        return result
+
+    def body_twist(self) -> Twist:
+        """The instantaneous body twist over the ground (the traction map of the rolling speeds
+        now; the last interval's twist where the body coasts), m/s and rad/s."""
+        return self._twist_of(self.rolling_speeds().tolist())
+
     def ground_speeds(self) -> np.ndarray[tuple[int], np.dtype[np.float64]]:
-        """Instantaneous ground speeds of the wheels, rad/s, in WHEEL_ORDER (wheel sign)."""
-        rolling = np.array([b.motor.velocity_radps for b in self._board_list]) * self._direction
-        result: np.ndarray[tuple[int], np.dtype[np.float64]] = rolling * self._fraction
+        """Instantaneous speed of the ground under each wheel as the rolling speed that would
+        follow it (inverse kinematics of the true twist), rad/s, in WHEEL_ORDER (wheel sign)."""
+        twist = self.body_twist()
+        result: np.ndarray[tuple[int], np.dtype[np.float64]] = self.kinematics.inverse_array(
+            twist.vx, twist.vy, twist.wz
+        )
         return result
 
     def truth(self) -> TruthSample:
         """The true pose, twist and wheel states now."""
-        ground = self.ground_speeds()
-        vx, vy, wz = self.kinematics.forward_array(ground)
+        twist = self.body_twist()
+        vx, vy, wz = twist.vx, twist.vy, twist.wz
+        ground = self.kinematics.inverse_array(vx, vy, wz)
         wheels = []
         for i, wheel in enumerate(WHEEL_ORDER):
             board = self._board_list[i]
@@ -408,21 +438,34 @@ class SimulatedRobot:
         if dt > 0.0:
             # Mean ground speed of each wheel over the interval, then T+ (plain floats: numpy
             # costs more than it saves on a 3 x 4 product, at 1 kHz).
-            ground = [
+            rolling = [
                 (b.motor.angle_rad - a) * k / dt
-                for b, a, k in zip(self._board_list, before, self._ground_gain, strict=True)
+                for b, a, k in zip(self._board_list, before, self._direction_gain, strict=True)
             ]
-            vx, vy, wz = (
-                sum(f * g for f, g in zip(row, ground, strict=True)) for row in self._forward_rows
-            )
-            twist = Twist(vx, vy, wz)
+            twist = self._twist_of(rolling)
+            self._twist = twist
             self._pose = integrate(self._pose, twist, dt)
-            self._distance_m += math.hypot(vx, vy) * dt
+            self._distance_m += math.hypot(twist.vx, twist.vy) * dt
         self._now_s = t_s
         if self._imu is not None and self._imu.next_event_s() <= t_s:
             # The gyro measures the instantaneous yaw rate over the ground.
-            wz = float(self.kinematics.forward_array(self.ground_speeds())[2])
+            wz = self.body_twist().wz
             self._outbox.append(Frame(*self._imu.sample(wz)))
+
+    def _twist_of(self, rolling: list[float]) -> Twist:
+        """The body twist of the wheels' rolling speeds (wheel sign, rad/s) through the traction
+        map; the previous interval's twist carries over in the directions no wheel sets."""
+        # (Plain floats: numpy costs more than it saves on a 3 x 4 product, at 1 kHz.)
+        vx, vy, wz = (
+            sum(a * w for a, w in zip(row, rolling, strict=True)) for row in self._rolling_rows
+        )
+        if self._coast_rows is not None:
+            last = (self._twist.vx, self._twist.vy, self._twist.wz)
+            cx, cy, cz = (
+                sum(b * v for b, v in zip(row, last, strict=True)) for row in self._coast_rows
+            )
+            vx, vy, wz = vx + cx, vy + cy, wz + cz
+        return Twist(vx, vy, wz)
 
     def _record(self, time_s: float, event: str, fault: Fault) -> None:
         record = FaultRecord(time_s, "start" if event == "start" else "end", fault)
@@ -495,6 +538,22 @@ class SimulatedRobot:
         # Overlapping slips: the worst one wins.
         fraction = min((f for _, f in self._slips[wheel]), default=1.0)
         self._fraction[WHEEL_ORDER.index(wheel)] = fraction
-        self._ground_gain = [
-            float(d * f) for d, f in zip(self._direction, self._fraction, strict=True)
-        ]
+        self._update_traction()
+
+    def _update_traction(self) -> None:
+        """The rows of the traction map for the present tractions (docs/sim.md, "Traction"),
+        the lateral skid folded into the vy row (the coasting part has had it already)."""
+        if np.all(self._fraction == 1.0):
+            # All four grip: the plain least-squares forward kinematics, as before slip existed.
+            rolling = np.array(self.kinematics.forward_matrix, dtype=float)
+            coast = None
+        else:
+            tmap = traction_map(
+                self.kinematics.inverse_jacobian, self._fraction, self._gyration_radius_m
+            )
+            rolling = tmap.rolling_gain.copy()
+            coast = tmap.coast_gain if tmap.coasts else None
+        if self._lateral_keep != 1.0:
+            rolling[1] *= self._lateral_keep
+        self._rolling_rows = [[float(x) for x in row] for row in rolling]
+        self._coast_rows = None if coast is None else [[float(x) for x in r] for r in coast]

@@ -218,7 +218,10 @@ def test_robot_feedback_carries_the_exact_sample_time_without_jitter(cfg: RobotC
             assert fb.position_counts == math.floor(speeds[wheel] * progress(t - t_c) * cpr)
 
 
-def test_robot_slip_on_all_wheels_scales_the_ground_motion(cfg: RobotConfig) -> None:
+def test_robot_slip_on_all_wheels_alike_moves_as_the_wheels_roll(cfg: RobotConfig) -> None:
+    # Issue 15: the same traction on every wheel weighs every roller constraint alike, so the
+    # body moves as the (consistent) wheel speeds say, as on a uniformly slippery floor under
+    # velocity-controlled wheels (the old model scaled the motion by the fraction instead).
     def drive(fraction: float | None) -> tuple[float, float, float, list[bytes]]:
         robot = SimulatedRobot(cfg)
         host = Host(robot, cfg)
@@ -235,12 +238,16 @@ def test_robot_slip_on_all_wheels_scales_the_ground_motion(cfg: RobotConfig) -> 
     x1, y1, _, fb1 = drive(None)
     x2, y2, th2, fb2 = drive(0.25)
     assert x1 > 0.2
-    assert (x2, y2) == pytest.approx((0.25 * x1, 0.25 * y1), abs=1e-9)
+    assert (x2, y2) == pytest.approx((x1, y1), abs=1e-9)
     assert th2 == pytest.approx(0.0, abs=1e-12)
     assert fb1 == fb2  # the encoders see the wheels turn exactly as without slip
 
 
-def test_robot_one_slipping_wheel_moves_the_least_squares_twist(cfg: RobotConfig) -> None:
+def test_robot_one_slipping_wheel_leaves_the_motion_to_the_three_gripping(
+    cfg: RobotConfig,
+) -> None:
+    # Issue 15: a wheel without traction no longer brakes its corner: the three gripping
+    # wheels (rank 3) set the twist, exactly; it goes straight, as they all say.
     robot = SimulatedRobot(cfg)
     host = Host(robot, cfg)
     robot.schedule(Slip(Wheel.FRONT_LEFT, ground_fraction=0.0), 0.0)
@@ -248,11 +255,12 @@ def test_robot_one_slipping_wheel_moves_the_least_squares_twist(cfg: RobotConfig
     host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.4, 0.0, 0.0))
     host.run(0.5)
     truth = robot.truth()
-    ground = np.array([w.ground_speed_radps for w in truth.wheels])
-    assert ground[0] == 0.0
-    expected = robot.kinematics.forward_array(ground)
+    rolling = np.array([w.speed_radps for w in truth.wheels])
+    jac = robot.kinematics.inverse_jacobian
+    expected = np.linalg.solve(jac[1:], rolling[1:])
     assert truth.twist.as_tuple() == pytest.approx(tuple(expected), abs=1e-12)
-    assert truth.twist.wz != 0.0  # a dead front-left wheel turns the robot
+    assert truth.twist.wz == pytest.approx(0.0, abs=1e-12)
+    assert truth.wheels[0].ground_fraction == 0.0
 
 
 def test_robot_is_deterministic_for_a_seed(cfg: RobotConfig) -> None:

@@ -1,0 +1,180 @@
+"""Traction: the gripping wheels set the motion, a slipping wheel's encoder shows it, the body
+coasts where no wheel holds it, and the rollers' lateral skid (issue 15, docs/sim.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_sim_robot import Host, board_speeds_for
+
+from mecanum_drive.config import RobotConfig, parse_config
+from mecanum_drive.config.loader import default_config_path, load_yaml_file
+from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
+from mecanum_drive.errors import ConfigError
+from mecanum_drive.sim.faults import Slip
+from mecanum_drive.sim.robot import SimulatedRobot
+from mecanum_drive.sim.scenario import load_scenario
+from mecanum_drive.sim.traction import traction_map
+
+REPO = Path(__file__).resolve().parents[2]
+RL = WHEEL_ORDER.index(Wheel.REAR_LEFT)
+
+
+@pytest.fixture
+def cfg(robot_config: RobotConfig) -> RobotConfig:
+    """The default robot without measurement noise (the truth is what is tested)."""
+    return robot_config.replace(sim=dataclasses.replace(robot_config.sim, velocity_noise_radps=0.0))
+
+
+def skid(cfg: RobotConfig, fraction: float) -> RobotConfig:
+    return cfg.replace(sim=dataclasses.replace(cfg.sim, lateral_skid=fraction))
+
+
+# ------------------------------------------------------------------ the map itself
+
+
+@pytest.mark.parametrize(
+    "traction",
+    [(1, 1, 1, 1), (1, 1, 0.25, 1), (0, 1, 1, 1), (1, 1, 0.5, 0.1), (0.5, 0.2, 1, 0.7), (0.3,) * 4],
+)
+def test_traction_map_follows_wheels_that_agree_whatever_the_traction(
+    robot_config: RobotConfig, traction: tuple[float, ...]
+) -> None:
+    # Rolling speeds of one rigid twist satisfy every constraint: each level reproduces it.
+    jac = SimulatedRobot(robot_config).kinematics.inverse_jacobian
+    tmap = traction_map(jac, np.array(traction, dtype=float), 0.2)
+    twist = np.array([0.3, -0.2, 0.7])
+    assert tmap.rolling_gain @ (jac @ twist) == pytest.approx(twist, abs=1e-12)
+    assert not tmap.coasts
+
+
+def test_traction_map_is_exactly_the_three_gripping_wheels(robot_config: RobotConfig) -> None:
+    jac = SimulatedRobot(robot_config).kinematics.inverse_jacobian
+    rolling = np.array([10.0, -3.0, 25.0, 4.0])  # the rear-left wheel disagrees wildly
+    for fraction in (0.0, 0.25, 0.999):
+        tmap = traction_map(jac, np.array([1.0, 1.0, fraction, 1.0]), 0.2)
+        grip = [0, 1, 3]
+        expected = np.linalg.solve(jac[grip], rolling[grip])
+        assert tmap.rolling_gain @ rolling == pytest.approx(expected, abs=1e-12)
+        assert tmap.rolling_gain[:, RL] == pytest.approx(np.zeros(3), abs=1e-12)
+
+
+def test_traction_map_without_any_traction_coasts(robot_config: RobotConfig) -> None:
+    jac = SimulatedRobot(robot_config).kinematics.inverse_jacobian
+    tmap = traction_map(jac, np.zeros(4), 0.2)
+    assert np.array_equal(tmap.rolling_gain, np.zeros((3, 4)))
+    assert np.array_equal(tmap.coast_gain, np.eye(3))
+    # Two gripping wheels leave one direction free: it keeps the last twist's part there.
+    two = traction_map(jac, np.array([1.0, 1.0, 0.0, 0.0]), 0.2)
+    assert two.coasts
+    assert np.all(np.isfinite(two.rolling_gain))
+    assert np.all(np.isfinite(two.coast_gain))
+
+
+def test_traction_map_refuses_a_fraction_outside_zero_to_one(robot_config: RobotConfig) -> None:
+    jac = SimulatedRobot(robot_config).kinematics.inverse_jacobian
+    with pytest.raises(ValueError, match="traction"):
+        traction_map(jac, np.array([1.0, 1.0, 1.5, 1.0]), 0.2)
+    with pytest.raises(ValueError, match="traction"):
+        traction_map(jac, np.array([1.0, math.nan, 1.0, 1.0]), 0.2)
+
+
+# ------------------------------------------------------------------ the robot
+
+
+def straight_drive(cfg: RobotConfig, *, slip: bool, until_s: float = 3.5) -> tuple[Host, float]:
+    """0.5 m/s straight; with ``slip`` the shipped wheel_slip scenario (rear_left at 0.25 from
+    1 s for 2 s).  Returns the host and the x the truth reached."""
+    robot = SimulatedRobot(cfg)
+    if slip:
+        robot.load_scenario(load_scenario(REPO / "config" / "scenarios" / "wheel_slip.yaml"))
+    host = Host(robot, cfg)
+    host.arm_all(0.001)
+    host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.5, 0.0, 0.0))
+    host.run(until_s)
+    return host, robot.truth().pose.x
+
+
+def test_robot_old_undetectable_slip_now_leaves_the_truth_with_the_gripping_wheels(
+    cfg: RobotConfig,
+) -> None:
+    # Issue 15: driving straight at 0.5 m/s with Slip(rear_left, 0.25) for 2 s the old truth
+    # (least squares over the ground speeds, the slipping corner braked) ended at (2.253 m,
+    # 0.178 m, 22.9 deg) while all four encoders said straight.  Now the three gripping wheels
+    # set the motion: straight, exactly as without slip, and what the encoders say.
+    clean, x_clean = straight_drive(cfg, slip=False)
+    slipped, x_slip = straight_drive(cfg, slip=True)
+    truth = slipped.robot.truth()
+    assert x_clean > 1.5
+    assert x_slip == pytest.approx(x_clean, abs=1e-9)
+    assert truth.pose.y == pytest.approx(0.0, abs=1e-9)
+    assert truth.pose.theta == pytest.approx(0.0, abs=1e-12)
+    assert [f for f in slipped.frames if f[1] < 0x200] == [f for f in clean.frames if f[1] < 0x200]
+
+
+def test_robot_spinning_wheel_shows_its_slip_in_its_encoder(cfg: RobotConfig) -> None:
+    # The rear-left wheel spins 30 % faster than the others on its slippery patch: the body
+    # follows the three gripping wheels, the rear-left encoder turns with its motor and its
+    # ground speed (the roll that would follow the body) is what the others imply.
+    robot = SimulatedRobot(cfg)
+    robot.schedule(Slip(Wheel.REAR_LEFT, ground_fraction=0.25), 0.0)
+    host = Host(robot, cfg)
+    speeds = board_speeds_for(robot.kinematics, cfg, 0.5, 0.0, 0.0)
+    speeds[Wheel.REAR_LEFT] *= 1.3
+    host.arm_all(0.001)
+    host.command(0.01, speeds)
+    host.run(1.0)
+    truth = robot.truth()
+    assert truth.twist.as_tuple() == pytest.approx((0.5, 0.0, 0.0), abs=1e-3)
+    rl = truth.wheels[RL]
+    assert rl.speed_radps == pytest.approx(1.3 * rl.ground_speed_radps, rel=1e-3)
+    assert rl.angle_rad > 1.25 * truth.wheels[0].angle_rad
+
+
+def test_robot_without_any_traction_coasts_and_never_goes_nan(cfg: RobotConfig) -> None:
+    robot = SimulatedRobot(cfg)
+    host = Host(robot, cfg)
+    host.arm_all(0.001)
+    host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.4, 0.2, 0.5))
+    host.run(0.5)
+    before = robot.truth().twist
+    for wheel in WHEEL_ORDER:
+        robot.inject(Slip(wheel, ground_fraction=0.0, duration_s=0.5))
+    host.command(0.5, dict.fromkeys(WHEEL_ORDER, 0.0))  # the wheels stop: the body slides on
+    host.run(0.9)
+    during = robot.truth()
+    assert during.twist.as_tuple() == pytest.approx(before.as_tuple(), abs=1e-9)
+    assert all(math.isfinite(v) for v in (during.pose.x, during.pose.y, during.pose.theta))
+    host.run(1.5)  # traction back: the stopped wheels hold the body
+    assert robot.truth().twist.as_tuple() == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+
+
+def test_robot_lateral_skid_shortens_only_the_strafe(cfg: RobotConfig) -> None:
+    def drive(c: RobotConfig, vx: float, vy: float) -> tuple[float, float, float]:
+        robot = SimulatedRobot(c)
+        host = Host(robot, c)
+        host.arm_all(0.001)
+        host.command(0.01, board_speeds_for(robot.kinematics, c, vx, vy, 0.0))
+        host.run(2.0)
+        pose = robot.truth().pose
+        return pose.x, pose.y, pose.theta
+
+    x0, y0, _ = drive(cfg, 0.0, 0.5)
+    x1, y1, th1 = drive(skid(cfg, 0.12), 0.0, 0.5)
+    assert y1 == pytest.approx(0.88 * y0, abs=1e-9)  # strafing 12 % short
+    assert (x1, th1) == pytest.approx((x0, 0.0), abs=1e-9)
+    forward = drive(cfg, 0.5, 0.0)
+    assert drive(skid(cfg, 0.12), 0.5, 0.0) == pytest.approx(forward, abs=1e-12)
+
+
+def test_config_lateral_skid_is_bounded_and_named() -> None:
+    data = load_yaml_file(default_config_path())
+    assert isinstance(data, dict)
+    assert parse_config(data).sim.lateral_skid == 0.0
+    data["sim"]["lateral_skid"] = 0.6
+    with pytest.raises(ConfigError, match=r"sim\.lateral_skid"):
+        parse_config(data)
