@@ -79,15 +79,20 @@ class Slip:
 
     Below 1 the wheel slips: the gripping wheels set the body's motion (three are enough) and
     this one only what they leave open (docs/sim.md, "Traction"); its encoder keeps turning with
-    its motor, so where it turns otherwise than the body lets it, the encoders disagree.
+    its motor.  A stiff speed loop holds the wheel at its command, so while the commands agree
+    the slip is invisible and harmless; ``spin`` > 0 makes the drive over-run its command by
+    that fraction while the slip lasts (a drive that needs the ground's load to hold its speed:
+    the wheel spins up), and the encoders disagree.
     """
 
     wheel: Wheel
     ground_fraction: float = bounded(ge=0.0, le=1.0)
     duration_s: float | None = bounded(None, gt=0.0)
+    spin: float = bounded(0.0, ge=0.0, le=10.0)
 
     def describe(self) -> str:
-        return f"slip, traction {self.ground_fraction:g}{_for(self.duration_s)}"
+        spin = f", spins {100.0 * self.spin:g} % fast" if self.spin else ""
+        return f"slip, traction {self.ground_fraction:g}{spin}{_for(self.duration_s)}"
 
 
 @dataclass(frozen=True, slots=True)

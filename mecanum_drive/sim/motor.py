@@ -95,6 +95,7 @@ class Motor:
         "_noise_pool",
         "_params",
         "_rng",
+        "_spin_gain",
         "_velocity_radps",
     )
 
@@ -108,6 +109,8 @@ class Motor:
         self._encoder_offset = 0
         self._frozen_count: int | None = None
         self._noise_pool: list[float] = []
+        #: The drive's speed over its target (1 + ``Slip.spin``): 1 while the wheel grips.
+        self._spin_gain = 1.0
 
     @property
     def params(self) -> MotorParams:
@@ -133,7 +136,23 @@ class Motor:
         """True when the speed equals ``target_radps`` (clamped to the limit) exactly: stepping
         towards it keeps the speed constant."""
         limit = self._params.max_speed_radps
-        return self._velocity_radps == min(max(target_radps, -limit), limit)
+        return self._velocity_radps == min(max(target_radps * self._spin_gain, -limit), limit)
+
+    @property
+    def spin(self) -> float:
+        """How far the drive over-runs its target (0: it holds it), a fraction."""
+        return self._spin_gain - 1.0
+
+    def set_spin(self, spin: float) -> None:
+        """From now on the speed tends to ``(1 + spin)`` times the target (a wheel on a
+        slippery patch whose drive cannot hold its speed without the ground's load;
+        docs/sim.md, "Traction").
+
+        :raises ValueError: ``spin`` not finite or below 0.
+        """
+        if not (math.isfinite(spin) and spin >= 0.0):
+            raise ValueError(f"spin must be finite and >= 0, got {spin!r}")
+        self._spin_gain = 1.0 + spin
 
     @property
     def encoder_frozen(self) -> bool:
@@ -153,7 +172,7 @@ class Motor:
         if dt_s == 0.0:
             return 0.0
         p = self._params
-        target = min(max(target_radps, -p.max_speed_radps), p.max_speed_radps)
+        target = min(max(target_radps * self._spin_gain, -p.max_speed_radps), p.max_speed_radps)
         omega0 = self._velocity_radps
         omega, travelled = _respond(omega0, target, dt_s, p.time_constant_s, p.max_accel_radps2)
         if abs(target - omega) <= SETTLED_RADPS:

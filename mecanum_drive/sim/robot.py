@@ -183,7 +183,7 @@ class SimulatedRobot:
                 noise_radps=cfg.sim.imu_noise_radps,
                 bias_radps=cfg.sim.imu_bias_radps,
             )
-        self._slips: dict[Wheel, list[tuple[object, float]]] = {w: [] for w in WHEEL_ORDER}
+        self._slips: dict[Wheel, list[tuple[object, float, float]]] = {w: [] for w in WHEEL_ORDER}
         self._fraction = np.ones(len(WHEEL_ORDER))
         self._direction_gain = [float(d) for d in self._direction]
         self._truth_step_s = cfg.sim.truth_step_s
@@ -491,7 +491,7 @@ class SimulatedRobot:
             board.hardware.freeze_encoder()
             end = board.hardware.unfreeze_encoder
         elif isinstance(fault, Slip):
-            self._slips[fault.wheel].append((token, fault.ground_fraction))
+            self._slips[fault.wheel].append((token, fault.ground_fraction, fault.spin))
             self._update_fraction(fault.wheel)
             end = lambda: self._unslip(fault.wheel, token)  # noqa: E731
         elif isinstance(fault, CorruptFrames):
@@ -531,13 +531,14 @@ class SimulatedRobot:
             self._push(now_s + duration, end_fault)
 
     def _unslip(self, wheel: Wheel, token: object) -> None:
-        self._slips[wheel] = [(t, f) for t, f in self._slips[wheel] if t is not token]
+        self._slips[wheel] = [s for s in self._slips[wheel] if s[0] is not token]
         self._update_fraction(wheel)
 
     def _update_fraction(self, wheel: Wheel) -> None:
-        # Overlapping slips: the worst one wins.
-        fraction = min((f for _, f in self._slips[wheel]), default=1.0)
+        # Overlapping slips: the worst one wins (least traction, most spin).
+        fraction = min((f for _, f, _ in self._slips[wheel]), default=1.0)
         self._fraction[WHEEL_ORDER.index(wheel)] = fraction
+        self._boards[wheel].motor.set_spin(max((s for _, _, s in self._slips[wheel]), default=0.0))
         self._update_traction()
 
     def _update_traction(self) -> None:

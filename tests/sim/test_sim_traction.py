@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_sim_frames import is_feedback
 from test_sim_robot import Host, board_speeds_for
 
 from mecanum_drive.config import RobotConfig, parse_config
@@ -86,17 +87,25 @@ def test_traction_map_refuses_a_fraction_outside_zero_to_one(robot_config: Robot
 # ------------------------------------------------------------------ the robot
 
 
-def straight_drive(cfg: RobotConfig, *, slip: bool, until_s: float = 3.5) -> tuple[Host, float]:
-    """0.5 m/s straight; with ``slip`` the shipped wheel_slip scenario (rear_left at 0.25 from
-    1 s for 2 s).  Returns the host and the x the truth reached."""
+def straight_drive(
+    cfg: RobotConfig, slip: Slip | None = None, *, scenario: bool = False, until_s: float = 3.5
+) -> Host:
+    """0.5 m/s straight; ``slip`` from 1 s on, or the shipped wheel_slip scenario (rear_left
+    at traction 0.25 spinning 30 % fast, from 1 s for 2 s)."""
     robot = SimulatedRobot(cfg)
-    if slip:
+    if slip is not None:
+        robot.schedule(slip, 1.0)
+    if scenario:
         robot.load_scenario(load_scenario(REPO / "config" / "scenarios" / "wheel_slip.yaml"))
     host = Host(robot, cfg)
     host.arm_all(0.001)
     host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.5, 0.0, 0.0))
     host.run(until_s)
-    return host, robot.truth().pose.x
+    return host
+
+
+def feedback_of(host: Host, node_id: int) -> list[bytes]:
+    return [d for _, i, d in host.frames if is_feedback(i) and i & 0xF == node_id]
 
 
 def test_robot_old_undetectable_slip_now_leaves_the_truth_with_the_gripping_wheels(
@@ -105,15 +114,43 @@ def test_robot_old_undetectable_slip_now_leaves_the_truth_with_the_gripping_whee
     # Issue 15: driving straight at 0.5 m/s with Slip(rear_left, 0.25) for 2 s the old truth
     # (least squares over the ground speeds, the slipping corner braked) ended at (2.253 m,
     # 0.178 m, 22.9 deg) while all four encoders said straight.  Now the three gripping wheels
-    # set the motion: straight, exactly as without slip, and what the encoders say.
-    clean, x_clean = straight_drive(cfg, slip=False)
-    slipped, x_slip = straight_drive(cfg, slip=True)
+    # set the motion: straight, exactly as without slip, and what the encoders say (a stiff
+    # speed loop holds the slipping wheel at its command: nothing slides).
+    clean = straight_drive(cfg)
+    slipped = straight_drive(cfg, Slip(Wheel.REAR_LEFT, ground_fraction=0.25, duration_s=2.0))
     truth = slipped.robot.truth()
+    x_clean = clean.robot.truth().pose.x
     assert x_clean > 1.5
-    assert x_slip == pytest.approx(x_clean, abs=1e-9)
+    assert truth.pose.x == pytest.approx(x_clean, abs=1e-9)
     assert truth.pose.y == pytest.approx(0.0, abs=1e-9)
     assert truth.pose.theta == pytest.approx(0.0, abs=1e-12)
-    assert [f for f in slipped.frames if f[1] < 0x200] == [f for f in clean.frames if f[1] < 0x200]
+    for wheel in WHEEL_ORDER:
+        node = cfg.wheels[wheel].node_id
+        assert feedback_of(slipped, node) == feedback_of(clean, node)
+
+
+def test_robot_shipped_wheel_slip_scenario_spins_only_the_slipping_encoder(
+    cfg: RobotConfig,
+) -> None:
+    # config/scenarios/wheel_slip.yaml: the rear-left wheel spins 30 % fast on its patch.  The
+    # truth still follows the three gripping wheels (straight, as without slip); the rear-left
+    # encoder alone shows the disagreement, the host's to find.  (Checked before the slip
+    # ends: when the wheel grips again it still turns fast for a few time constants, and the
+    # four gripping wheels then disagree: a small jolt, least squares over all four.)
+    clean = straight_drive(cfg, until_s=2.9)
+    spun = straight_drive(cfg, scenario=True, until_s=2.9)
+    truth = spun.robot.truth()
+    pose, clean_pose = truth.pose, clean.robot.truth().pose
+    assert (pose.x, pose.y, pose.theta) == pytest.approx(
+        (clean_pose.x, clean_pose.y, clean_pose.theta), abs=1e-9
+    )
+    for wheel in WHEEL_ORDER:
+        node = cfg.wheels[wheel].node_id
+        same = feedback_of(spun, node) == feedback_of(clean, node)
+        assert same is (wheel is not Wheel.REAR_LEFT)
+    rl_clean = clean.robot.truth().wheels[RL].angle_rad
+    # 1.9 s at 30 % over 0.5 m/s / 0.0762 m = 6.56 rad/s: about 3.74 rad more.
+    assert truth.wheels[RL].angle_rad - rl_clean == pytest.approx(0.3 * 1.9 * 6.562, rel=0.02)
 
 
 def test_robot_spinning_wheel_shows_its_slip_in_its_encoder(cfg: RobotConfig) -> None:
@@ -121,17 +158,16 @@ def test_robot_spinning_wheel_shows_its_slip_in_its_encoder(cfg: RobotConfig) ->
     # follows the three gripping wheels, the rear-left encoder turns with its motor and its
     # ground speed (the roll that would follow the body) is what the others imply.
     robot = SimulatedRobot(cfg)
-    robot.schedule(Slip(Wheel.REAR_LEFT, ground_fraction=0.25), 0.0)
+    robot.schedule(Slip(Wheel.REAR_LEFT, ground_fraction=0.25, spin=0.3), 0.0)
     host = Host(robot, cfg)
-    speeds = board_speeds_for(robot.kinematics, cfg, 0.5, 0.0, 0.0)
-    speeds[Wheel.REAR_LEFT] *= 1.3
     host.arm_all(0.001)
-    host.command(0.01, speeds)
+    host.command(0.01, board_speeds_for(robot.kinematics, cfg, 0.5, 0.0, 0.0))
     host.run(1.0)
     truth = robot.truth()
     assert truth.twist.as_tuple() == pytest.approx((0.5, 0.0, 0.0), abs=1e-3)
     rl = truth.wheels[RL]
     assert rl.speed_radps == pytest.approx(1.3 * rl.ground_speed_radps, rel=1e-3)
+    assert rl.target_radps == pytest.approx(rl.ground_speed_radps, rel=1e-3)
     assert rl.angle_rad > 1.25 * truth.wheels[0].angle_rad
 
 
