@@ -1,69 +1,78 @@
 #!/usr/bin/env python3
-"""Odometry benchmark: accuracy, consistency and step cost of the EKF against dead reckoning.
+"""Odometry benchmark: the daemon's odometry against plain dead reckoning, through the simulator.
 
-Not a test: it prints a table and writes ``out/bench_odometry.json``.  A scripted course of more
-than 60 s (straight runs, strafes, rotations in place, diagonals, a figure-eight, a holonomic
-arc) is driven by a per-axis acceleration-limited twist; the ground truth is that twist
-integrated exactly in SE(2) at 1 kHz.  The wheels and their boards are modelled here (a small
-self-contained model; see ``--help`` and docs/odometry.md, "Benchmark"):
+Not a test: it prints a table and writes JSON (``--json``, default ``out/bench_odometry.json``).
+Everything runs through the real host path, in lock-step: the simulated boards
+(:class:`mecanum_drive.sim.robot.SimulatedRobot`, the physical traction model of docs/sim.md) on
+python-can's ``virtual`` bus, the daemon's wiring (:func:`mecanum_drive.runtime.drive.wire_drive`:
+the control loop with the odometry feed) on the CAN port
+(:class:`mecanum_drive.bus.can_port.CanDriveHardware` and its receive thread).  One simulated
+clock drives both sides: each control cycle the robot is stepped 1 ms at a time and its frames
+go on the bus stamped with their time, the port's thread takes them all (the bench waits for
+it), then the loop runs its cycle at that time and its commands reach the boards.  The same
+seed gives the same run, bit for bit.
 
-* wheel speed = inverse kinematics of the true twist + contact noise (white per 1 ms step, scaled
-  so that its mean over one feedback period has ``odometry.wheel_speed_noise_radps``) + slip;
-* a slipping wheel turns faster than the ground moves under it: its speed is divided by the
-  fraction the ground follows;
-* each board samples its encoder (``floor`` of the true angle in counts, int32, wrapping; the
-  counters start near +2^31 so they wrap during the run) at ``firmware.feedback_period_s`` with
-  its own phase and ``sim.feedback_jitter_s`` of jitter, reports its instantaneous speed with
-  ``sim.velocity_noise_radps`` of noise, and 1 % of its frames are lost; the host timestamps a
-  frame with ``odometry.stamp_noise_s`` of noise;
-* the control loop runs at ``control.loop_hz`` and hands the odometry the latest sample of each
-  wheel per cycle (None when nothing new arrived).
+The course (about 63 s: straight, strafes, rotations in place, diagonals, a figure-eight, a
+holonomic arc) is the twist handed to the loop, which limits it as in the daemon.  Cases, same
+seed and course: ``clean``; ``slip`` (four wheels in turn on a slippery patch, traction 0.25-0.5);
+``skid`` (``sim.lateral_skid`` 0.12; the host uncorrected: ``geometry.lateral_scale`` does not
+exist yet); ``slip+imu`` (slip with ``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure
+strafe leg, 0.5 m/s left then right, with the skid).  Dead reckoning, from the same run's frames:
+each cycle the four wheels' newest encoder counts, their deltas through the host's forward
+kinematics, integrated on the arc (no filter, no gate).  Errors are against the simulator's
+truth at the estimate's own time.
 
-Runs (same seed, same course): ``clean``; ``slip`` (four slip events on different wheels and one
-board reboot that resets its encoder to 0); ``slip+imu`` (the same with a 100 Hz yaw-rate IMU);
-and ``clean`` again with ``backend="filterpy"`` for the step cost of filterpy's generic update.
-The baseline, in the same runs, is ros2_controllers' mecanum odometry: the reported wheel speeds
-through forward kinematics, integrated first-order (heading first, then the position with the
-new heading) with the loop's dt.
+EKF step time: the clean run's cycles (the loop's snapshots) are replayed into a fresh odometry
+feed, timing each call (``Odometry.update`` plus the snapshot the daemon publishes): median and
+p99, so a changed filter can be compared against this one on the same recording.
 
-Usage: ``.venv/bin/python tools/bench_odometry.py [--config PATH] [--seed N] [--out PATH]``
+Usage: ``.venv/bin/python tools/bench_odometry.py [--config PATH] [--seed N] [--json PATH]
+[--quick]``
 """
 
 from __future__ import annotations
 
 import argparse
-import gc
+import dataclasses
 import json
 import math
-import os
 import statistics
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
-from scipy.stats import chi2  # type: ignore[import-untyped]
+from can.interfaces.virtual import VirtualBus
 
+from firmware_proto.messages import position_delta_counts
+from mecanum_drive.bus.can_port import CanDriveHardware
+from mecanum_drive.bus.port import RxSnapshot
+from mecanum_drive.command.controller import CycleResult
+from mecanum_drive.command.drive_state import Request
 from mecanum_drive.config import RobotConfig, load_config
-from mecanum_drive.core.kinematics import MecanumKinematics
+from mecanum_drive.core.kinematics import kinematics_from_config
 from mecanum_drive.core.se2 import Pose2D, Twist, integrate, wrap_angle
 from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
-from mecanum_drive.odometry.ekf import Backend
-from mecanum_drive.odometry.encoders import to_int32
-from mecanum_drive.odometry.estimator import Odometry, UpdateOutcome
+from mecanum_drive.odometry.estimator import Odometry
+from mecanum_drive.odometry.feed import OdometryFeed
+from mecanum_drive.runtime.drive import wire_drive
+from mecanum_drive.sim.faults import Slip
+from mecanum_drive.sim.robot import SimulatedRobot
 
-SIM_DT_S = 1e-3
-DROP_PROBABILITY = 0.01
-IMU_PERIOD_S = 0.01
-IMU_NOISE_RADPS = 0.005
+SIM_STEP_S = 1e-3
+ARM_AT_S = 0.3
+#: The course starts once the drive is active (arming takes a few status periods).
+COURSE_START_S = 1.0
 
-# (name, duration s, target twist vx m/s, vy m/s, wz rad/s)
 _FIGURE_EIGHT_S = 2.0 * math.pi * 1.0 / 0.5  # one circle of radius 1 m at 0.5 m/s
-COURSE: tuple[tuple[str, float, tuple[float, float, float]], ...] = (
-    ("rest", 1.0, (0.0, 0.0, 0.0)),
+# (name, duration s, target twist vx m/s, vy m/s, wz rad/s)
+Leg = tuple[str, float, tuple[float, float, float]]
+COURSE: tuple[Leg, ...] = (
     ("forward", 4.0, (0.8, 0.0, 0.0)),
     ("stop", 1.0, (0.0, 0.0, 0.0)),
     ("strafe left", 4.0, (0.0, 0.6, 0.0)),
@@ -78,490 +87,370 @@ COURSE: tuple[tuple[str, float, tuple[float, float, float]], ...] = (
     ("holonomic arc", 5.0, (0.4, 0.3, 0.6)),
     ("stop", 2.0, (0.0, 0.0, 0.0)),
 )
-
-# (wheel, segment name, offset into the segment s, duration s, fraction the ground follows)
-SLIP_EVENTS: tuple[tuple[Wheel, str, float, float, float], ...] = (
-    (Wheel.FRONT_LEFT, "forward", 1.0, 2.5, 0.5),
-    (Wheel.REAR_RIGHT, "strafe left", 1.0, 2.0, 0.6),
-    (Wheel.FRONT_RIGHT, "figure-eight ccw", 3.0, 3.0, 0.6),
-    (Wheel.REAR_LEFT, "diagonal back", 0.8, 2.5, 0.4),
+STRAFE_COURSE: tuple[Leg, ...] = (
+    ("strafe left", 10.0, (0.0, 0.5, 0.0)),
+    ("stop", 1.0, (0.0, 0.0, 0.0)),
+    ("strafe right", 10.0, (0.0, -0.5, 0.0)),
+    ("stop", 2.0, (0.0, 0.0, 0.0)),
 )
-# (wheel, segment name, offset s): the board reboots, its encoder restarts at 0.
-REBOOTS: tuple[tuple[Wheel, str, float], ...] = ((Wheel.FRONT_RIGHT, "holonomic arc", 2.0),)
+QUICK_COURSE: tuple[Leg, ...] = (
+    ("forward", 1.0, (0.5, 0.0, 0.0)),
+    ("strafe left", 1.0, (0.0, 0.4, 0.0)),
+    ("rotate ccw", 1.0, (0.0, 0.0, 1.0)),
+    ("stop", 0.5, (0.0, 0.0, 0.0)),
+)
+QUICK_STRAFE: tuple[Leg, ...] = (
+    ("strafe left", 2.0, (0.0, 0.5, 0.0)),
+    ("stop", 0.5, (0.0, 0.0, 0.0)),
+)
+# (wheel, leg name, offset into the leg s, duration s, traction, spin: how far its drive
+# over-runs the command on the patch; without spin a slipping wheel does not slide)
+SLIPS: tuple[tuple[Wheel, str, float, float, float, float], ...] = (
+    (Wheel.FRONT_LEFT, "forward", 1.0, 2.5, 0.5, 0.3),
+    (Wheel.REAR_RIGHT, "strafe left", 1.0, 2.0, 0.4, 0.4),
+    (Wheel.FRONT_RIGHT, "figure-eight ccw", 3.0, 3.0, 0.25, 0.5),
+    (Wheel.REAR_LEFT, "diagonal back", 0.8, 2.5, 0.25, 0.3),
+    (Wheel.REAR_LEFT, "forward", 0.2, 0.6, 0.25, 0.3),  # (the quick course's)
+)
+LATERAL_SKID = 0.12
+IMU_PERIOD_S = 0.01
 
 
-@dataclass
-class Course:
-    """The true motion, per 1 ms step."""
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One run: its course and what differs from the configuration."""
 
-    twist: np.ndarray  # (N, 3) body twist held over step k
-    pose: np.ndarray  # (N + 1, 3) true pose at the step boundaries
-    segment_start_s: dict[str, float]
-    duration_s: float
-    path_length_m: float
-    turned_rad: float
-
-
-def _slew(current: float, target: float, rate: float, dt: float) -> float:
-    step = rate * dt
-    return current + max(-step, min(step, target - current))
-
-
-def build_course(cfg: RobotConfig) -> Course:
-    """Acceleration-limited twist through :data:`COURSE`, integrated exactly."""
-    lim = cfg.limits
-    acc = (
-        lim.vx.acceleration_mps2 or 1.0,
-        lim.vy.acceleration_mps2 or 1.0,
-        lim.wz.acceleration_radps2 or 3.0,
-    )
-    twists: list[tuple[float, float, float]] = []
-    starts: dict[str, float] = {}
-    current = [0.0, 0.0, 0.0]
-    t = 0.0
-    for name, duration, target in COURSE:
-        starts.setdefault(name, t)
-        for _ in range(round(duration / SIM_DT_S)):
-            current = [_slew(current[i], target[i], acc[i], SIM_DT_S) for i in range(3)]
-            twists.append((current[0], current[1], current[2]))
-        t += round(duration / SIM_DT_S) * SIM_DT_S
-    twist = np.array(twists)
-    poses = [Pose2D.origin()]
-    for vx, vy, wz in twists:
-        poses.append(integrate(poses[-1], Twist(vx, vy, wz), SIM_DT_S))
-    pose = np.array([(p.x, p.y, p.theta) for p in poses])
-    path = float(np.sum(np.hypot(twist[:, 0], twist[:, 1])) * SIM_DT_S)
-    turned = float(np.sum(np.abs(twist[:, 2])) * SIM_DT_S)
-    return Course(twist, pose, starts, len(twists) * SIM_DT_S, path, turned)
-
-
-def true_pose_at(course: Course, t_s: float) -> tuple[float, float, float]:
-    """The exact true pose at any time (the step's twist from its start)."""
-    k = min(max(int(t_s / SIM_DT_S), 0), len(course.twist) - 1)
-    x, y, th = course.pose[k]
-    vx, vy, wz = course.twist[k]
-    p = integrate(Pose2D(x, y, th), Twist(vx, vy, wz), t_s - k * SIM_DT_S)
-    return (p.x, p.y, p.theta)
-
-
-@dataclass
-class BoardStream:
-    """One board's feedback frames, in arrival order."""
-
-    stamp_s: np.ndarray  # host timestamp (= arrival time)
-    true_s: np.ndarray  # when the board sampled
-    counts: list[int]
-    velocity_radps: np.ndarray  # board sign
-
-
-@dataclass
-class Scenario:
     name: str
-    slip: bool
-    imu: bool
-    backend: Backend = "numpy"
+    course: tuple[Leg, ...]
+    slip: bool = False
+    skid: bool = False
+    imu: bool = False
 
 
-def simulate_boards(
-    cfg: RobotConfig, course: Course, kin: MecanumKinematics, rng: np.random.Generator, slip: bool
-) -> tuple[list[BoardStream], np.ndarray]:
-    """Wheel motion and the four boards' feedback frames.  Returns streams and the per-step
-    slip mask (N, 4)."""
-    n = len(course.twist)
-    period = cfg.firmware.feedback_period_s
-    omega = course.twist @ kin.inverse_jacobian.T  # (N, 4), wheel sign
-    slipping = np.zeros((n, 4), dtype=bool)
-    if slip:
-        for wheel, seg, offset, duration, fraction in SLIP_EVENTS:
-            i = WHEEL_ORDER.index(wheel)
-            k0 = round((course.segment_start_s[seg] + offset) / SIM_DT_S)
-            k1 = k0 + round(duration / SIM_DT_S)
-            omega[k0:k1, i] /= fraction
-            slipping[k0:k1, i] = True
-    sigma_step = cfg.odometry.wheel_speed_noise_radps * math.sqrt(period / SIM_DT_S)
-    omega = omega + rng.normal(0.0, sigma_step, size=omega.shape)
-    angle = np.vstack([np.zeros((1, 4)), np.cumsum(omega * SIM_DT_S, axis=0)])  # (N+1, 4)
+def cases(quick: bool) -> tuple[Case, ...]:
+    course = QUICK_COURSE if quick else COURSE
+    strafe = QUICK_STRAFE if quick else STRAFE_COURSE
+    return (
+        Case("clean", course),
+        Case("slip", course, slip=True),
+        Case("skid", course, skid=True),
+        Case("slip+imu", course, slip=True, imu=True),
+        Case("strafe+skid", strafe, skid=True),
+    )
 
-    reboot_s = {WHEEL_ORDER.index(w): course.segment_start_s[s] + o for w, s, o in REBOOTS}
-    streams = []
-    for i, (_, wcfg) in enumerate(cfg.wheels.items()):
-        cpr = wcfg.counts_per_wheel_rad
-        sign = wcfg.direction
-        phase = rng.uniform(0.0, period)
-        nominal = np.arange(phase, course.duration_s - 1e-9, period)
-        true_s = nominal + rng.normal(0.0, cfg.sim.feedback_jitter_s, size=nominal.shape)
-        true_s = np.clip(true_s, 0.0, course.duration_s - 1e-9)
-        keep = rng.uniform(size=true_s.shape) >= DROP_PROBABILITY
-        true_s = true_s[keep]
-        k = np.minimum((true_s / SIM_DT_S).astype(int), n - 1)
-        theta = angle[k, i] + omega[k, i] * (true_s - k * SIM_DT_S)
-        offset = (1 << 31) - 200_000 - 40_000 * i  # near +2^31: every counter wraps
-        counts = []
-        for t_s, th in zip(true_s.tolist(), theta.tolist(), strict=True):
-            raw = math.floor(sign * th * cpr)
-            if slip and i in reboot_s and t_s >= reboot_s[i]:
-                k_r = min(int(reboot_s[i] / SIM_DT_S), n - 1)
-                th_r = angle[k_r, i] + omega[k_r, i] * (reboot_s[i] - k_r * SIM_DT_S)
-                raw -= math.floor(sign * th_r * cpr)  # counts 0 at the reboot
-                counts.append(to_int32(raw))
-            else:
-                counts.append(to_int32(raw + offset))
-        velocity = sign * omega[k, i] + rng.normal(0.0, cfg.sim.velocity_noise_radps, k.shape)
-        stamp = true_s + rng.normal(0.0, cfg.odometry.stamp_noise_s, size=true_s.shape)
-        order = np.argsort(stamp)
-        streams.append(
-            BoardStream(stamp[order], true_s[order], [counts[j] for j in order], velocity[order])
-        )
-    return streams, slipping
+
+def leg_starts(course: Sequence[Leg]) -> tuple[dict[str, float], float]:
+    """Each leg's first start time on the robot's clock, and the end of the course, s."""
+    starts: dict[str, float] = {}
+    t = COURSE_START_S
+    for name, duration, _ in course:
+        starts.setdefault(name, t)
+        t += duration
+    return starts, t
+
+
+def dict_durations(course: Sequence[Leg]) -> dict[str, float]:
+    """Each leg's (first) duration, s."""
+    out: dict[str, float] = {}
+    for name, duration, _ in course:
+        out.setdefault(name, duration)
+    return out
+
+
+def target_at(course: Sequence[Leg], t_s: float) -> Twist:
+    t = COURSE_START_S
+    for _, duration, (vx, vy, wz) in course:
+        if t <= t_s < t + duration:
+            return Twist(vx, vy, wz)
+        t += duration
+    return Twist(0.0, 0.0, 0.0)
+
+
+class SimClock:
+    """The one clock of both sides (seconds), set by the bench."""
+
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+class LockstepBus(VirtualBus):
+    """The host's end of the virtual bus; counts the frames its reader has finished with.
+
+    A frame returned by ``recv`` has been handled once the reader asks for the next one, so the
+    bench can wait until the port has taken everything it sent (:meth:`wait_handled`).
+    """
+
+    def __init__(self, channel: str) -> None:
+        super().__init__(channel=channel)
+        self._cond = threading.Condition()
+        self._returned = 0
+        self._handled = 0
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        with self._cond:
+            self._handled = self._returned
+            self._cond.notify_all()
+        msg, filtered = super()._recv_internal(timeout)
+        if msg is not None:
+            with self._cond:
+                self._returned += 1
+        return msg, filtered
+
+    def wait_handled(self, count: int, timeout_s: float = 5.0) -> None:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._handled >= count, timeout_s):
+                raise RuntimeError(f"the port's reader handled {self._handled} of {count} frames")
 
 
 @dataclass
-class ErrorTrack:
-    """Errors of one estimator against the truth over the run."""
+class Track:
+    """One estimator's poses against the truth at the same times."""
 
     pos_err_m: list[float] = field(default_factory=list)
     yaw_err_rad: list[float] = field(default_factory=list)
 
-    def add(self, est: tuple[float, float, float], truth: tuple[float, float, float]) -> None:
-        self.pos_err_m.append(math.hypot(est[0] - truth[0], est[1] - truth[1]))
-        self.yaw_err_rad.append(wrap_angle(est[2] - truth[2]))
+    def add(self, est: Pose2D, truth: Pose2D) -> None:
+        self.pos_err_m.append(math.hypot(est.x - truth.x, est.y - truth.y))
+        self.yaw_err_rad.append(wrap_angle(est.theta - truth.theta))
 
     def summary(self, path_m: float) -> dict[str, float]:
         pos = np.array(self.pos_err_m)
-        yaw = np.degrees(np.array(self.yaw_err_rad))
         return {
             "final_pos_err_m": float(pos[-1]),
             "final_pos_err_pct": float(100.0 * pos[-1] / path_m),
-            "rms_pos_err_pct": float(100.0 * math.sqrt(float(np.mean(pos**2))) / path_m),
             "max_pos_err_m": float(pos.max()),
-            "final_yaw_err_deg": float(abs(yaw[-1])),
-            "rms_yaw_err_deg": float(math.sqrt(float(np.mean(yaw**2)))),
+            "max_pos_err_pct": float(100.0 * pos.max() / path_m),
+            "final_heading_err_deg": float(abs(math.degrees(self.yaw_err_rad[-1]))),
+            "max_heading_err_deg": float(np.max(np.abs(np.degrees(self.yaw_err_rad)))),
         }
 
 
-def run_scenario(cfg: RobotConfig, course: Course, scenario: Scenario, seed: int) -> dict[str, Any]:
-    """One pass over the course: EKF and dead reckoning side by side."""
-    rng = np.random.default_rng(seed)
-    odom = Odometry.from_config(cfg, backend=scenario.backend)
-    kin = odom.kinematics  # the same model the filter uses
-    streams, slipping = simulate_boards(cfg, course, kin, rng, scenario.slip)
-    period_loop = 1.0 / cfg.control.loop_hz
-    ticks = np.arange(0.0005, course.duration_s, period_loop)
-    next_idx = [0, 0, 0, 0]
-    last_vel = [0.0, 0.0, 0.0, 0.0]
-    signs = [wcfg.direction for _, wcfg in cfg.wheels.items()]
-    imu_t = 0.0
-    dr = [0.0, 0.0, 0.0]
-    dr_last_t: float | None = None
-    ekf_track, dr_track = ErrorTrack(), ErrorTrack()
-    nees: list[float] = []
-    step_ns: list[int] = []
-    step_cpu_ns: list[int] = []
-    outcomes: dict[str, int] = {}
-    ident_total = ident_right = 0
-    recorded: list[tuple[float, dict[Wheel, tuple[int, float, float] | None]]] = []
-    for tick in ticks.tolist():
-        samples: dict[Wheel, tuple[int, float, float] | None] = {}
-        for i, wheel in enumerate(WHEEL_ORDER):
-            s = streams[i]
-            j = next_idx[i]
-            while j < len(s.stamp_s) and s.stamp_s[j] <= tick:
-                j += 1
-            if j > next_idx[i]:
-                samples[wheel] = (
-                    s.counts[j - 1],
-                    float(s.velocity_radps[j - 1]),
-                    float(s.stamp_s[j - 1]),
-                )
-                last_vel[i] = signs[i] * float(s.velocity_radps[j - 1])
-                next_idx[i] = j
-            else:
-                samples[wheel] = None
-        if scenario.imu:
-            while imu_t <= tick:
-                k = min(int(imu_t / SIM_DT_S), len(course.twist) - 1)
-                rate = float(course.twist[k, 2]) + float(rng.normal(0.0, IMU_NOISE_RADPS))
-                odom.update_yaw_rate(imu_t, rate, IMU_NOISE_RADPS**2)
-                imu_t += IMU_PERIOD_S
-        recorded.append((tick, samples))
-        c0 = time.thread_time_ns()
-        t0 = time.perf_counter_ns()
-        outcome = odom.update(tick, samples)
-        t1 = time.perf_counter_ns()
-        c1 = time.thread_time_ns()
-        outcomes[outcome.value] = outcomes.get(outcome.value, 0) + 1
-        if outcome is not UpdateOutcome.NO_MEASUREMENT:
-            step_ns.append(t1 - t0)
-            step_cpu_ns.append(c1 - c0)
-            stamp = odom.time_s
-            assert stamp is not None
-            truth = true_pose_at(course, stamp)
-            pose = odom.pose
-            est = (pose.x, pose.y, pose.theta)
-            ekf_track.add(est, truth)
-            err = np.array((est[0] - truth[0], est[1] - truth[1], wrap_angle(est[2] - truth[2])))
-            nees.append(float(err @ np.linalg.solve(odom.covariance[:3, :3], err)))
-            k = min(int(stamp / SIM_DT_S), len(course.twist) - 1)
-            if slipping[k].any():
-                ident_total += 1
-                true_wheel = WHEEL_ORDER[int(np.argmax(slipping[k]))]
-                ident_right += odom.suspected_slip_wheel is true_wheel
-        # Dead reckoning (ros2_controllers mecanum odometry): forward kinematics of the latest
-        # reported speeds, heading first, then the position with the new heading.
-        if dr_last_t is not None:
-            dt = tick - dr_last_t
-            vx, vy, wz = kin.forward_array(np.array(last_vel)).tolist()
-            dr[2] += wz * dt
-            cos_h, sin_h = math.cos(dr[2]), math.sin(dr[2])
-            dr[0] += (cos_h * vx - sin_h * vy) * dt
-            dr[1] += (sin_h * vx + cos_h * vy) * dt
-        dr_last_t = tick
-        dr_track.add((dr[0], dr[1], dr[2]), true_pose_at(course, tick))
+class TruthHistory:
+    """The truth at every simulator step, for the pose at an estimate's own time."""
 
-    lo, hi = chi2.ppf(0.025, 3), chi2.ppf(0.975, 3)
-    nees_arr = np.array(nees)
-    snap = odom.snapshot()
-    c = snap.counters
-    snap_ns = []
-    for _ in range(200):
-        t0 = time.perf_counter_ns()
-        odom.snapshot()
-        snap_ns.append(time.perf_counter_ns() - t0)
-    steps_us = np.array(step_ns) / 1000.0
-    cpu_us = np.array(step_cpu_ns) / 1000.0
-    replay = replay_cost(cfg, scenario.backend, recorded) if not scenario.imu else None
-    return {
-        "scenario": scenario.name,
-        "replay_cpu_us": replay,
-        "backend": scenario.backend,
-        "ekf": ekf_track.summary(course.path_length_m),
-        "dead_reckoning": dr_track.summary(course.path_length_m),
-        "nees": {
-            "band": [float(lo), float(hi)],
-            "fraction_inside": float(np.mean((nees_arr >= lo) & (nees_arr <= hi))),
-            "fraction_below": float(np.mean(nees_arr < lo)),
-            "fraction_above": float(np.mean(nees_arr > hi)),
-            "mean": float(nees_arr.mean()),
-        },
-        "step_cpu_us": {
-            "median": float(np.median(cpu_us)),
-            "p99": float(np.percentile(cpu_us, 99)),
-        },
-        "step_us": {
-            "median": float(np.median(steps_us)),
-            "p99": float(np.percentile(steps_us, 99)),
-            "max": float(steps_us.max()),
-            "count": len(step_ns),
-        },
-        "snapshot_us_median": statistics.median(snap_ns) / 1000.0,
-        "outcomes": outcomes,
-        "counters": {
-            "accepted": c.updates_accepted,
-            "downweighted": c.updates_downweighted,
-            "rejected": c.updates_rejected,
-            "wheel_exclusions": dict(
-                zip([w.value for w in WHEEL_ORDER], c.wheel_exclusions, strict=True)
-            ),
-            "three_wheel_updates": c.three_wheel_updates,
-            "encoder_resyncs": c.encoder_resyncs,
-            "encoder_gaps": c.encoder_gaps,
-            "ignored_samples": c.ignored_samples,
-            "imu_accepted": c.imu_accepted,
-            "imu_rejected": c.imu_rejected,
-            "numerical_faults": c.numerical_faults,
-        },
-        "slip_identification": (
-            {"steps": ident_total, "fraction_correct": ident_right / ident_total}
-            if ident_total
-            else None
-        ),
-    }
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.poses: list[Pose2D] = []
+        self.twists: list[Twist] = []
+
+    def add(self, t_s: float, pose: Pose2D, twist: Twist) -> None:
+        self.times.append(t_s)
+        self.poses.append(pose)
+        self.twists.append(twist)
+
+    def at(self, t_s: float) -> Pose2D:
+        i = max(0, int(np.searchsorted(self.times, t_s, side="right")) - 1)
+        return integrate(self.poses[i], self.twists[i], max(0.0, t_s - self.times[i]))
 
 
-def replay_cost(
-    cfg: RobotConfig,
-    backend: Backend,
-    recorded: list[tuple[float, dict[Wheel, tuple[int, float, float] | None]]],
-    repeats: int = 5,
+def configure(cfg: RobotConfig, case: Case) -> RobotConfig:
+    sim, firmware = cfg.sim, cfg.firmware
+    if case.skid:
+        sim = dataclasses.replace(sim, lateral_skid=LATERAL_SKID)
+    if case.imu:
+        firmware = dataclasses.replace(firmware, imu_period_s=IMU_PERIOD_S)
+    return cfg.replace(sim=sim, firmware=firmware)
+
+
+def run_case(
+    base: RobotConfig, case: Case, seed: int, record: list[tuple[float, CycleResult, RxSnapshot]]
 ) -> dict[str, Any]:
-    """CPU time per fusing ``update()`` call, replaying the run's inputs on fresh filters.
+    """One lock-step run: the EKF and dead reckoning against the truth."""
+    cfg = configure(base, case)
+    robot = SimulatedRobot(cfg, seed=seed)
+    starts, end_s = leg_starts(case.course)
+    slip_windows: list[tuple[float, float, Wheel]] = []
+    if case.slip:
+        for wheel, leg, offset, duration, traction, spin in SLIPS:
+            if leg in starts and (offset + duration <= dict_durations(case.course)[leg]):
+                at_s = starts[leg] + offset
+                slip = Slip(wheel, ground_fraction=traction, duration_s=duration, spin=spin)
+                robot.schedule(slip, at_s)
+                slip_windows.append((at_s, at_s + duration, wheel))
+    channel = f"bench-odometry-{case.name}-{seed}-{time.monotonic_ns()}"
+    clock = SimClock()
+    sim_bus = VirtualBus(channel=channel, preserve_timestamps=True)
+    host_bus = LockstepBus(channel)
+    hardware = CanDriveHardware(host_bus, cfg, clock=clock, wall_clock=clock)
 
-    Thread CPU time (not wall time: other processes on the machine do not count), garbage
-    collector frozen as the control loop does (``control.gc_freeze``); best of ``repeats``.
-    """
-    medians, p99s = [], []
-    gc.collect()
-    gc.freeze()
+    def recorder(now_s: float, result: CycleResult, snap: RxSnapshot) -> None:
+        record.append((now_s, result, snap))
+
+    drive = wire_drive(cfg, hardware, clock=clock, realtime=False, observers=(recorder,))
+    loop = drive.loop
+    kin = kinematics_from_config(cfg)
+    rad_per_count = [
+        cfg.wheels[w].direction / cfg.wheels[w].counts_per_wheel_rad for w in WHEEL_ORDER
+    ]
+    truth = TruthHistory()
+    ekf_track, dr_track = Track(), Track()
+    dr_pose = Pose2D.origin()
+    dr_counts: list[int] | None = None
+    sent = 0
+    slip_cycles = named_cycles = 0
+    period_s = loop.period_s
+    robot.start(0.0)
+    truth.add(0.0, robot.pose, Twist(0.0, 0.0, 0.0))
+    n_cycles = round((end_s + 0.5) / period_s)
+    sub = max(1, round(period_s / SIM_STEP_S))
     try:
-        for _ in range(repeats):
-            odom = Odometry.from_config(cfg, backend=backend)
-            cost: list[int] = []
-            for tick, samples in recorded:
-                c0 = time.thread_time_ns()
-                outcome = odom.update(tick, samples)
-                c1 = time.thread_time_ns()
-                if outcome is not UpdateOutcome.NO_MEASUREMENT:
-                    cost.append(c1 - c0)
-            us = np.array(cost) / 1000.0
-            medians.append(float(np.median(us)))
-            p99s.append(float(np.percentile(us, 99)))
+        for k in range(1, n_cycles + 1):
+            t_cycle = round(k * period_s, 9)
+            for j in range(1, sub + 1):
+                t = round(((k - 1) * sub + j) * (period_s / sub), 9) if j < sub else t_cycle
+                clock.now_s = t
+                for frame in robot.step(t):
+                    sim_bus.send(
+                        can.Message(
+                            arbitration_id=frame.arbitration_id,
+                            data=frame.data,
+                            is_extended_id=False,
+                            timestamp=t,
+                        )
+                    )
+                    sent += 1
+                now = robot.truth()
+                truth.add(t, now.pose, now.twist)
+            clock.now_s = t_cycle
+            host_bus.wait_handled(sent)
+            if k * period_s >= ARM_AT_S and loop.state.name == "DISABLED":
+                loop.request(Request.ARM)
+            loop.set_twist(target_at(case.course, t_cycle))
+            loop.run_cycle(t_cycle)
+            while (msg := sim_bus.recv(timeout=0.0)) is not None:
+                robot.receive(t_cycle, msg.arbitration_id, bytes(msg.data))
+            snap = drive.odometry.snapshot()
+            if snap.initialized:
+                ekf_track.add(snap.pose, truth.at(snap.stamp_s))
+            rx = hardware.snapshot()
+            if len(rx.feedback) == len(WHEEL_ORDER):
+                fb = [rx.feedback[w] for w in WHEEL_ORDER]
+                counts = [s.position_counts for s in fb]
+                if dr_counts is not None:
+                    delta = [
+                        position_delta_counts(c, c0) * g
+                        for c, c0, g in zip(counts, dr_counts, rad_per_count, strict=True)
+                    ]
+                    dx, dy, dth = (float(v) for v in kin.forward_array(np.array(delta)))
+                    dr_pose = integrate(dr_pose, Twist(dx, dy, dth), 1.0)
+                dr_counts = counts
+                dr_track.add(dr_pose, truth.at(statistics.fmean(s.sample_s for s in fb)))
+            for t0, t1, wheel in slip_windows:
+                if t0 + 0.2 <= t_cycle < t1:  # (a settling time for the gate's window)
+                    slip_cycles += 1
+                    named_cycles += snap.suspected_slip_wheel is wheel
     finally:
-        gc.unfreeze()
-    best = int(np.argmin(medians))
-    return {"median": medians[best], "p99": p99s[best], "medians_of_repeats": medians}
-
-
-def _row(cells: Sequence[str], widths: Sequence[int]) -> str:
-    return "  ".join(
-        c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True))
-    )
-
-
-def print_table(course: Course, results: list[dict[str, Any]]) -> None:
-    print(
-        f"course: {course.duration_s:.1f} s, path {course.path_length_m:.2f} m, "
-        f"turned {math.degrees(course.turned_rad):.0f} deg"
-    )
-    widths = (34, 8, 8, 7, 8, 8, 8, 7, 7)
-    head = (
-        "run / estimator",
-        "final m",
-        "final %",
-        "rms %",
-        "yaw deg",
-        "rms deg",
-        "NEES in",
-        "med us",
-        "p99 us",
-    )
-    print(_row(head, widths))
-    for r in results:
-        cost = r["replay_cpu_us"] or r["step_cpu_us"]
-        for label, key in (("EKF", "ekf"), ("dead reckoning", "dead_reckoning")):
-            e = r[key]
-            extra = (
-                (
-                    f"{r['nees']['fraction_inside']:.2f}",
-                    f"{cost['median']:.1f}",
-                    f"{cost['p99']:.1f}",
-                )
-                if key == "ekf"
-                else ("", "", "")
-            )
-            name = f"{r['scenario']}{'' if r['backend'] == 'numpy' else ' [filterpy]'} {label}"
-            print(
-                _row(
-                    (
-                        name,
-                        f"{e['final_pos_err_m']:.4f}",
-                        f"{e['final_pos_err_pct']:.3f}",
-                        f"{e['rms_pos_err_pct']:.3f}",
-                        f"{e['final_yaw_err_deg']:.3f}",
-                        f"{e['rms_yaw_err_deg']:.3f}",
-                        *extra,
-                    ),
-                    widths,
-                )
-            )
-
-
-def check_targets(results: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    by = {(r["scenario"], r["backend"]): r for r in results}
-    clean = by[("clean", "numpy")]
-    slip = by[("slip", "numpy")]
-    ratio_final = slip["ekf"]["final_pos_err_m"] / slip["dead_reckoning"]["final_pos_err_m"]
-    ratio_rms = slip["ekf"]["rms_pos_err_pct"] / slip["dead_reckoning"]["rms_pos_err_pct"]
+        hardware.close()
+        sim_bus.shutdown()
+    final = robot.truth()
+    path_m = final.distance_m
+    ekf = ekf_track.summary(path_m)
+    dr = dr_track.summary(path_m)
+    counters = drive.odometry.snapshot().counters
     return {
-        "clean final position error < 0.5 % of path": {
-            "value": clean["ekf"]["final_pos_err_pct"],
-            "met": clean["ekf"]["final_pos_err_pct"] < 0.5,
-        },
-        "clean final heading error < 0.5 deg": {
-            "value": clean["ekf"]["final_yaw_err_deg"],
-            "met": clean["ekf"]["final_yaw_err_deg"] < 0.5,
-        },
-        "slip: EKF final error <= 1/3 of dead reckoning": {
-            "value": ratio_final,
-            "met": ratio_final <= 1.0 / 3.0,
-        },
-        "slip: EKF rms error <= 1/3 of dead reckoning": {
-            "value": ratio_rms,
-            "met": ratio_rms <= 1.0 / 3.0,
-        },
-        "EKF update median < 40 us (numpy backend, CPU time, replay)": {
-            "value": clean["replay_cpu_us"]["median"],
-            "met": clean["replay_cpu_us"]["median"] < 40.0,
-        },
-        "clean NEES inside its 95 % band (fraction, 'most of the run')": {
-            "value": clean["nees"]["fraction_inside"],
-            "met": clean["nees"]["fraction_inside"] >= 0.5,
-        },
+        "case": case.name,
+        "duration_s": end_s,
+        "path_m": path_m,
+        "state": loop.state.name,
+        "ekf": ekf,
+        "dead_reckoning": dr,
+        "ekf_over_dr_final": ekf["final_pos_err_m"] / max(dr["final_pos_err_m"], 1e-12),
+        "ekf_over_dr_max": ekf["max_pos_err_m"] / max(dr["max_pos_err_m"], 1e-12),
+        "slip_cycles": slip_cycles,
+        "slip_named_fraction": named_cycles / slip_cycles if slip_cycles else None,
+        "counters": dataclasses.asdict(counters) if dataclasses.is_dataclass(counters) else {},
     }
+
+
+def time_feed(
+    cfg: RobotConfig, record: Sequence[tuple[float, CycleResult, RxSnapshot]]
+) -> dict[str, Any]:
+    """Replay the recorded cycles into a fresh feed; each call's CPU time (best of 3 runs)."""
+    best: list[float] | None = None
+    for _ in range(3):
+        feed = OdometryFeed(Odometry.from_config(cfg))
+        times_us = []
+        for now_s, result, snap in record:
+            c0 = time.thread_time_ns()
+            feed(now_s, result, snap)
+            times_us.append((time.thread_time_ns() - c0) / 1000.0)
+        if best is None or statistics.median(times_us) < statistics.median(best):
+            best = times_us
+    assert best is not None
+    arr = np.array(best)
+    return {
+        "cycles": len(best),
+        "median_us": float(np.median(arr)),
+        "p99_us": float(np.percentile(arr, 99)),
+        "note": "CPU time of OdometryFeed.__call__ (Odometry.update, IMU, snapshot) per cycle",
+    }
+
+
+def print_table(results: Sequence[dict[str, Any]], timing: dict[str, Any] | None) -> None:
+    head = (
+        f"{'case':<12} {'path m':>7} {'est':<4} {'final m':>8} {'final %':>8} {'max m':>8}"
+        f" {'max %':>7} {'head deg':>8} {'ekf/dr':>7}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        for key, label in (("ekf", "EKF"), ("dead_reckoning", "DR")):
+            e = r[key]
+            ratio = f"{r['ekf_over_dr_final']:7.3f}" if key == "ekf" else ""
+            path = f"{r['path_m']:7.2f}" if key == "ekf" else ""
+            print(
+                f"{r['case'] if key == 'ekf' else '':<12} {path:>7} {label:<4}"
+                f" {e['final_pos_err_m']:8.4f} {e['final_pos_err_pct']:8.3f}"
+                f" {e['max_pos_err_m']:8.4f} {e['max_pos_err_pct']:7.3f}"
+                f" {e['final_heading_err_deg']:8.3f} {ratio:>7}"
+            )
+        if r["slip_named_fraction"] is not None:
+            named = 100.0 * r["slip_named_fraction"]
+            print(f"{'':<12} slipping wheel named in {named:.0f} % of the slip cycles")
+    if timing is not None:
+        print(
+            f"EKF step (feed call, CPU): median {timing['median_us']:.1f} us,"
+            f" p99 {timing['p99_us']:.1f} us over {timing['cycles']} cycles"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", type=Path, default=None)
+    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--config", type=Path, default=None, help="robot YAML (default: config/robot.yaml)"
+        "--json", "--out", dest="json", type=Path, default=Path("out/bench_odometry.json")
     )
-    parser.add_argument("--seed", type=int, default=None, help="random seed (default: sim.seed)")
-    parser.add_argument("--out", type=Path, default=Path("out/bench_odometry.json"))
+    parser.add_argument("--quick", action="store_true", help="a few seconds per case (smoke)")
+    parser.add_argument("--case", action="append", help="run only these cases (repeatable)")
     args = parser.parse_args(argv)
     cfg = load_config(args.config)
-    seed = cfg.sim.seed if args.seed is None else args.seed
-    course = build_course(cfg)
-    scenarios = (
-        Scenario("clean", slip=False, imu=False),
-        Scenario("slip", slip=True, imu=False),
-        Scenario("slip+imu", slip=True, imu=True),
-        Scenario("clean", slip=False, imu=False, backend="filterpy"),
-    )
-    results = [run_scenario(cfg, course, sc, seed) for sc in scenarios]
-    print_table(course, results)
-    targets = check_targets(results)
-    print()
-    for name, t in targets.items():
-        print(f"{'MET ' if t['met'] else 'MISS'}  {name}: {t['value']:.3f}")
-    for r in results:
-        if r["slip_identification"]:
-            print(
-                f"{r['scenario']}: slipping wheel identified in "
-                f"{100 * r['slip_identification']['fraction_correct']:.0f} % of the slip steps"
-            )
+    results = []
+    timing = None
+    for case in cases(args.quick):
+        if args.case and case.name not in args.case:
+            continue
+        record: list[tuple[float, CycleResult, RxSnapshot]] = []
+        t0 = time.perf_counter()
+        results.append(run_case(cfg, case, args.seed, record))
+        results[-1]["wall_s"] = time.perf_counter() - t0
+        if case.name == "clean":
+            timing = time_feed(cfg, record)
+    print_table(results, timing)
     out = {
-        "course": {
-            "duration_s": course.duration_s,
-            "path_length_m": course.path_length_m,
-            "turned_deg": math.degrees(course.turned_rad),
-            "segments": [name for name, _, _ in COURSE],
-        },
-        "model": {
-            "sim_dt_s": SIM_DT_S,
-            "feedback_period_s": cfg.firmware.feedback_period_s,
-            "feedback_jitter_s": cfg.sim.feedback_jitter_s,
-            "frame_drop_probability": DROP_PROBABILITY,
-            "wheel_speed_noise_radps": cfg.odometry.wheel_speed_noise_radps,
-            "velocity_noise_radps": cfg.sim.velocity_noise_radps,
-            "stamp_noise_s": cfg.odometry.stamp_noise_s,
-            "loop_hz": cfg.control.loop_hz,
-            "slip_events": [
-                {"wheel": w.value, "segment": s, "offset_s": o, "duration_s": d, "fraction": f}
-                for w, s, o, d, f in SLIP_EVENTS
-            ],
-            "reboots": [{"wheel": w.value, "segment": s, "offset_s": o} for w, s, o in REBOOTS],
-            "seed": seed,
-            "python": sys.version.split()[0],
-            "cpus": os.cpu_count(),
-            "load_average_1min_at_end": os.getloadavg()[0],
-        },
-        "results": results,
-        "targets": targets,
+        "seed": args.seed,
+        "quick": args.quick,
+        "host_lateral_scale": "absent (host uncorrected for skid)",
+        "cases": results,
+        "ekf_step": timing,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
-    print(f"\nwrote {args.out}")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(out, indent=2, default=str) + "\n")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())
