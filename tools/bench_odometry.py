@@ -17,10 +17,12 @@ holonomic arc) is the twist handed to the loop, which limits it as in the daemon
 seed and course: ``clean``; ``slip`` (four wheels in turn on a slippery patch, traction 0.25-0.5);
 ``skid`` (``sim.lateral_skid`` 0.12; the host uncorrected: ``geometry.lateral_scale`` does not
 exist yet); ``slip+imu`` (slip with ``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure
-strafe leg, 0.5 m/s left then right, with the skid).  Dead reckoning, from the same run's frames:
-each cycle the four wheels' newest encoder counts, their deltas through the host's forward
-kinematics, integrated on the arc (no filter, no gate).  Errors are against the simulator's
-truth at the estimate's own time.
+strafe leg, 12 s at 0.5 m/s to the left, with the skid).  A slip is a wheel on a patch with
+little traction whose drive over-runs its command (``Slip.spin`` 0.3-0.5): without the spin a
+slipping wheel held at its command does not slide (docs/sim.md, "Traction").  Dead reckoning,
+from the same run's frames: each cycle the four wheels' newest encoder counts, their deltas
+through the host's forward kinematics, integrated on the arc (no filter, no gate).  Errors are
+against the simulator's truth at the estimate's own time.
 
 EKF step time: the clean run's cycles (the loop's snapshots) are replayed into a fresh odometry
 feed, timing each call (``Odometry.update`` plus the snapshot the daemon publishes): median and
@@ -87,10 +89,9 @@ COURSE: tuple[Leg, ...] = (
     ("holonomic arc", 5.0, (0.4, 0.3, 0.6)),
     ("stop", 2.0, (0.0, 0.0, 0.0)),
 )
+#: One way only: there and back would cancel a scale error at the end.
 STRAFE_COURSE: tuple[Leg, ...] = (
-    ("strafe left", 10.0, (0.0, 0.5, 0.0)),
-    ("stop", 1.0, (0.0, 0.0, 0.0)),
-    ("strafe right", 10.0, (0.0, -0.5, 0.0)),
+    ("strafe left", 12.0, (0.0, 0.5, 0.0)),
     ("stop", 2.0, (0.0, 0.0, 0.0)),
 )
 QUICK_COURSE: tuple[Leg, ...] = (
