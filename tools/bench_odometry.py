@@ -14,12 +14,13 @@ seed gives the same run, bit for bit.
 
 The course (about 63 s: straight, strafes, rotations in place, diagonals, a figure-eight, a
 holonomic arc) is the twist handed to the loop, which limits it as in the daemon.  Cases, same
-seed and course: ``clean``; ``slip`` (four wheels in turn on a slippery patch, traction 0.25-0.5);
-``skid`` (``sim.lateral_skid`` 0.12; the host uncorrected: ``geometry.lateral_scale`` does not
-exist yet); ``slip+imu`` (slip with ``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure
-strafe leg, 12 s at 0.5 m/s to the left, with the skid).  A slip is a wheel on a patch with
-little traction whose drive over-runs its command (``Slip.spin`` 0.3-0.5): without the spin a
-slipping wheel held at its command does not slide (docs/sim.md, "Traction").  Dead reckoning,
+seed and course: ``clean``; ``slip`` (one wheel at a time on a slippery patch, traction
+0.25-0.5); ``skid`` (``sim.lateral_skid`` 0.12; the host's ``geometry.lateral_scale`` set to 0.88
+where the configuration has that key, else the host uncorrected, as the JSON says);
+``slip+imu`` (slip with ``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure strafe leg,
+12 s at 0.5 m/s to the left, with the skid).  A slip is a wheel on a patch with little traction
+whose drive over-runs its command (``Slip.spin`` 0.3-0.5): without the spin a slipping wheel
+held at its command does not slide (docs/sim.md, "Traction").  Dead reckoning,
 from the same run's frames: each cycle the four wheels' newest encoder counts, their deltas
 through the host's forward kinematics, integrated on the arc (no filter, no gate).  Errors are
 against the simulator's truth at the estimate's own time.
@@ -247,13 +248,23 @@ class TruthHistory:
         return integrate(self.poses[i], self.twists[i], max(0.0, t_s - self.times[i]))
 
 
+def host_corrects_skid(cfg: RobotConfig) -> bool:
+    """True where the host's kinematics have ``geometry.lateral_scale`` (the calibration's)."""
+    return any(f.name == "lateral_scale" for f in dataclasses.fields(cfg.geometry))
+
+
 def configure(cfg: RobotConfig, case: Case) -> RobotConfig:
-    sim, firmware = cfg.sim, cfg.firmware
+    """The case's configuration: the skid in the simulator and, where the host has the key, its
+    calibrated correction ``geometry.lateral_scale = 1 - skid``; the IMU."""
+    sim, firmware, geometry = cfg.sim, cfg.firmware, cfg.geometry
     if case.skid:
         sim = dataclasses.replace(sim, lateral_skid=LATERAL_SKID)
+        if host_corrects_skid(cfg):
+            # (By name: the key comes with the calibration's branch.)
+            geometry = dataclasses.replace(geometry, **{"lateral_scale": 1.0 - LATERAL_SKID})
     if case.imu:
         firmware = dataclasses.replace(firmware, imu_period_s=IMU_PERIOD_S)
-    return cfg.replace(sim=sim, firmware=firmware)
+    return cfg.replace(sim=sim, firmware=firmware, geometry=geometry)
 
 
 def run_case(
@@ -444,7 +455,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = {
         "seed": args.seed,
         "quick": args.quick,
-        "host_lateral_scale": "absent (host uncorrected for skid)",
+        "host_lateral_scale": (
+            1.0 - LATERAL_SKID if host_corrects_skid(cfg) else "absent: skid cases uncorrected"
+        ),
         "cases": results,
         "ekf_step": timing,
     }
