@@ -7,6 +7,7 @@ Pure core (explicit time, deterministic for a seed)::
     hardware.SimulatedHardware the sensors the firmware reads; injected causes, frozen encoder
     link.CanLink               the board's link to the bus; frames dropped, corrupted, delayed
     board.WheelBoard           firmware + motor + hardware + link on one timeline; power
+    traction.traction_map      the wheels' rolling speeds -> body twist, by traction (slip)
     robot.SimulatedRobot       four boards + exact SE(2) ground truth + fault injection
     faults, scenario           the injectable faults and their YAML timeline
 
