@@ -18,7 +18,7 @@ from mecanum_drive.core.wheels import WHEEL_ORDER, Wheel
 from mecanum_drive.errors import ConfigError
 from mecanum_drive.sim.faults import Slip
 from mecanum_drive.sim.robot import SimulatedRobot
-from mecanum_drive.sim.scenario import load_scenario
+from mecanum_drive.sim.scenario import load_scenario, parse_scenario
 from mecanum_drive.sim.traction import traction_map
 
 REPO = Path(__file__).resolve().parents[2]
@@ -214,3 +214,11 @@ def test_config_lateral_skid_is_bounded_and_named() -> None:
     data["sim"]["lateral_skid"] = 0.6
     with pytest.raises(ConfigError, match=r"sim\.lateral_skid"):
         parse_config(data)
+
+
+def test_scenario_slip_spin_is_validated_with_its_key() -> None:
+    event = {"at_s": 1, "fault": "slip", "wheel": "rear_left", "ground_fraction": 0.25}
+    ok = parse_scenario({"events": [{**event, "spin": 0.3}]})
+    assert ok.events[0].fault == Slip(Wheel.REAR_LEFT, ground_fraction=0.25, spin=0.3)
+    with pytest.raises(ConfigError, match=r"events\[0\]\.spin"):
+        parse_scenario({"events": [{**event, "spin": -0.1}]})
