@@ -13,6 +13,8 @@ geometry:
   wheel_radius_m: 0.0762      # 6-inch mecanum wheel
   half_wheelbase_m: 0.25      # lx: body centre to the axle line, along x
   half_track_m: 0.22          # ly: body centre to the wheel's mid-plane, along y
+  lateral_scale: 1.0          # true strafe over the wheels' estimate, 0.5-1.2 (rollers skid
+                              # sideways: often 0.88); fitted by mecanum-drive calibrate
 
 # One board per wheel.  Required: all four wheels, each with a unique node_id.
 #   node_id                 CAN node id of the wheel's board (0..15); frame ids derive from it

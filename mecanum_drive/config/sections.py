@@ -58,6 +58,11 @@ class GeometryConfig:
     wheel_radius_m: float = bounded(gt=0.0, le=1.0)
     half_wheelbase_m: float = bounded(gt=0.0, le=5.0)  # lx, along body x
     half_track_m: float = bounded(gt=0.0, le=5.0)  # ly, along body y
+    #: Lateral roller skid: the body's true vy over what the wheels' kinematics say (1.0: none;
+    #: mecanum bases typically strafe 11-12 % short, 0.88).  Forward kinematics multiply their
+    #: vy by it, inverse kinematics divide the commanded vy by it (docs/kinematics.md, K7);
+    #: ``mecanum-drive calibrate`` fits it (docs/calibration.md).
+    lateral_scale: float = bounded(1.0, ge=0.5, le=1.2)
 
 
 @dataclass(frozen=True, slots=True)

@@ -274,19 +274,28 @@ class MecanumKinematics:
         half_wheelbase_m: float,
         half_track_m: float,
         radius_scales: Mapping[Wheel, float] | None = None,
+        lateral_scale: float = 1.0,
     ) -> MecanumKinematics:
         """The four-wheel X layout (equation 19), wheels in :data:`WHEEL_ORDER`.
 
-        ``radius_scales`` (default 1.0 each) calibrates each wheel's effective radius.
+        :param radius_scales: calibrates each wheel's effective radius (default 1.0 each).
+        :param lateral_scale: the body's true vy over the rollers' kinematic vy (lateral roller
+            skid, docs/kinematics.md K7): T's vy column is divided by it, so the forward map
+            multiplies its vy by it and the inverse divides the commanded vy by it.
         """
         for label, value in (
             ("wheel_radius_m", wheel_radius_m),
             ("half_wheelbase_m", half_wheelbase_m),
             ("half_track_m", half_track_m),
+            ("lateral_scale", lateral_scale),
         ):
             if not (math.isfinite(value) and value > 0.0):
                 raise KinematicsError(f"{label} must be finite and > 0, got {value!r}")
         jac = closed_form_jacobian(1.0, half_wheelbase_m, half_track_m)
+        # K7: the wheels turn for vy / lateral_scale of kinematic strafe to give vy over the
+        # ground.  Scaling a column of T scales the matching row of T+ inversely and leaves
+        # T T+ (the slip residual) unchanged.
+        jac[:, 1] /= lateral_scale
         scales = radius_scales or {}
         radii = np.array([wheel_radius_m * scales.get(w, 1.0) for w in WHEEL_ORDER])
         if not np.all(np.isfinite(radii) & (radii > 0.0)):
@@ -345,11 +354,14 @@ class MecanumKinematics:
 
 
 def kinematics_from_config(cfg: RobotConfig) -> MecanumKinematics:
-    """The four-wheel model of a robot configuration (nominal radius times ``radius_scale``)."""
+    """The host's four-wheel model of a robot configuration: nominal radius times
+    ``radius_scale``, and ``geometry.lateral_scale`` (the controller and the odometry both build
+    theirs here, so they share one model)."""
     geo = cfg.geometry
     return MecanumKinematics.standard(
         geo.wheel_radius_m,
         geo.half_wheelbase_m,
         geo.half_track_m,
         radius_scales={w: c.radius_scale for w, c in cfg.wheels.items()},
+        lateral_scale=geo.lateral_scale,
     )

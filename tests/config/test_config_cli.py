@@ -51,7 +51,7 @@ def test_config_check_readme_example_reports_exactly_its_two_problems(
     assert err.splitlines() == [
         "mecanum-drive: configuration error: config/robot.yaml: 2 problems:",
         "  geometry.wheel_radus_m: unknown key; did you mean 'wheel_radius_m'? "
-        "(allowed: wheel_radius_m, half_wheelbase_m, half_track_m)",
+        "(allowed: wheel_radius_m, half_wheelbase_m, half_track_m, lateral_scale)",
         "  wheels.rear_right.node_id: got 1, already used by wheels.front_right; "
         "expected a node id unique to each board",
     ]
