@@ -56,6 +56,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "mecanum_drive.cli.jog_cmd",
     "mecanum_drive.cli.sim_cmd",
     "mecanum_drive.cli.sim_inject_cmd",
+    "mecanum_drive.cli.calibrate_cmd",
     "mecanum_drive.cli.ros2_cmd",
 )
 

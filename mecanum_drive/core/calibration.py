@@ -3,18 +3,21 @@
 Pure: the legs' wheel rotations and true displacements go in, the fitted geometry comes out; no
 clock, bus or file (``mecanum-drive calibrate`` drives the legs: docs/calibration.md).
 
-Each wheel rolls ``r rho_i dphi_i`` over a leg (``dphi_i`` its rotation, positive rolls forward),
-and the roller constraint (docs/kinematics.md, K5 with K7) ties it to the time integral
-``U = (Ux, Uy, Ut)`` of the body twist over the leg:
+Each wheel rolls ``g_i = r rho_i dphi_i`` over the ground in a leg (``dphi_i`` its rotation,
+positive rolls forward).  Four wheels that disagree with any rigid motion slip (a wrong radius
+makes them disagree); with equal traction the body follows the least-squares twist of the four
+(the forward map, docs/kinematics.md K3 and K7), so the time integral ``U = (Ux, Uy, Ut)`` of the
+body twist over the leg obeys
 
-    r rho_i dphi_i = Ux + a_i sigma Uy + b_i k Ut,   a = (-1, 1, 1, -1), b = (-1, 1, -1, 1)
+    sum_i g_i = 4 Ux,   sum_i a_i g_i = 4 sigma Uy,   sum_i b_i g_i = 4 k Ut,
+    a = (-1, 1, 1, -1), b = (-1, 1, -1, 1),  k = lx + ly,  sigma = 1 / lateral_scale
 
-with ``k = lx + ly`` and ``sigma = 1 / lateral_scale``.  It is linear in ``(rho_1..4, sigma, k)``:
-four equations per leg, solved by least squares over all legs (docs/calibration.md, C1-C3).
-``U`` follows from the leg's displacement in its start frame by the SE(2) logarithm (exact
-when the twist keeps its direction over the leg, as a commanded leg's ramp does).  A leg whose
-translation is unknown (an IMU gives only the angle) adds ``Ux`` and ``sigma Uy`` as two unknowns
-of its own.
+three equations per leg, linear in ``(rho_1..4, sigma, k)``, solved by least squares over all
+legs (docs/calibration.md, C1-C3).  The fourth combination of the wheels (front pair against rear
+pair) is what slips and is not used.  ``U`` follows from the leg's displacement in its start
+frame by the SE(2) logarithm (exact when the twist keeps its direction over the leg, as a
+commanded leg's ramp does).  A leg whose translation is unknown (an IMU gives only the angle)
+gives only the last equation.
 """
 
 from __future__ import annotations
@@ -165,11 +168,11 @@ def fit_geometry(
     *,
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> CalibrationFit:
-    """Least squares of the roller constraints over ``legs`` (module docstring).
+    """Least squares of the rolling constraints over ``legs`` (module docstring, C1-C3).
 
     :param prior: the geometry the unfitted quantities are taken from (the configuration's).
     :param parameters: what to estimate.
-    :param max_condition: refuse a fit whose normalised design matrix is worse conditioned.
+    :param max_condition: refuse a fit whose scaled design matrix is worse conditioned.
     :raises CalibrationError: no legs or parameters, a non-finite input, or an ill-conditioned
         fit (the legs do not observe what is asked: say which).
     """
@@ -179,58 +182,55 @@ def fit_geometry(
     if not chosen:
         raise CalibrationError("nothing to fit")
     radius = prior.wheel_radius_m
-    # Columns: rho x 4, sigma, k (the fitted ones), then two per leg of unknown translation.
+    fit_rho = FitParameter.RADIUS_SCALES in chosen
+    fit_sigma = FitParameter.LATERAL_SCALE in chosen
+    fit_k = FitParameter.LX_PLUS_LY in chosen
     names: list[str] = []
-    if FitParameter.RADIUS_SCALES in chosen:
+    if fit_rho:
         names += [f"radius_scale.{w.value}" for w in WHEEL_ORDER]
-    if FitParameter.LATERAL_SCALE in chosen:
+    if fit_sigma:
         names.append("lateral_scale")
-    if FitParameter.LX_PLUS_LY in chosen:
+    if fit_k:
         names.append("lx_plus_ly")
-    n_fit = len(names)
-    nuisance = [leg for leg in legs if not leg.motion.translation_known]
-    n_cols = n_fit + 2 * len(nuisance)
+    col_sigma = 4 if fit_rho else 0
+    col_k = col_sigma + (1 if fit_sigma else 0)
+    sigma0 = 1.0 / prior.lateral_scale
     rows: list[list[float]] = []
     rhs: list[float] = []
-    sigma0 = 1.0 / prior.lateral_scale
+    leg_rows: list[list[int]] = []
     path = 0.0
-    n_unknown = 0
     for leg in legs:
         if not all(math.isfinite(a) for a in leg.wheel_rotation_rad):
             raise CalibrationError(f"leg {leg.name!r}: a wheel rotation is not finite")
         ux, uy, ut = twist_integral(leg.motion)
         rolled = [radius * a for a in leg.wheel_rotation_rad]
         path += sum(abs(d) for d in rolled) / 4.0
-        for i in range(4):
-            # r dphi_i rho_i - a_i Uy sigma - b_i Ut k [- ux - a_i uy] = Ux, the fixed
-            # quantities' terms moved to the right-hand side.
-            row = [0.0] * n_cols
-            target = 0.0 if ux is None else ux
-            lateral = 0.0 if uy is None else _VY_SIGN[i] * uy
-            col = 0
-            if FitParameter.RADIUS_SCALES in chosen:
-                row[i] = rolled[i]
-                col = 4
+        mine = []
+        # C2: sum_i c_i r dphi_i rho_i - 4 U = 0 for (c, U) = (1, Ux), (a, sigma Uy), (b, k Ut);
+        # a leg of unknown translation gives only the last.
+        for signs, measured, fitted, col, fixed in (
+            ((1.0, 1.0, 1.0, 1.0), ux, False, -1, 1.0),
+            (_VY_SIGN, uy, fit_sigma, col_sigma, sigma0),
+            (_WZ_SIGN, ut, fit_k, col_k, prior.lx_plus_ly_m),
+        ):
+            if measured is None:
+                continue
+            row = [0.0] * len(names)
+            target = 0.0
+            for i in range(4):
+                term = signs[i] * rolled[i]
+                if fit_rho:
+                    row[i] = term
+                else:
+                    target -= term * prior.radius_scales[i]
+            if fitted:
+                row[col] = -4.0 * measured
             else:
-                target -= rolled[i] * prior.radius_scales[i]
-            if FitParameter.LATERAL_SCALE in chosen:
-                row[col] = -lateral
-                col += 1
-            else:
-                target += lateral * sigma0
-            if FitParameter.LX_PLUS_LY in chosen:
-                row[col] = -_WZ_SIGN[i] * ut
-            else:
-                target += _WZ_SIGN[i] * ut * prior.lx_plus_ly_m
-            if ux is None:
-                # Unknown translation: ux and uy = sigma Uy of this leg are unknowns of its own.
-                base = n_fit + 2 * n_unknown
-                row[base] = -1.0
-                row[base + 1] = -_VY_SIGN[i]
+                target += 4.0 * measured * fixed
+            mine.append(len(rows))
             rows.append(row)
             rhs.append(target)
-        if ux is None:
-            n_unknown += 1
+        leg_rows.append(mine)
     design = np.array(rows, dtype=np.float64)
     y = np.array(rhs, dtype=np.float64)
     prior_values = {
@@ -239,14 +239,14 @@ def fit_geometry(
         "lx_plus_ly": prior.lx_plus_ly_m,
     }
     solution, condition = _solve(design, y, names, [prior_values[n] for n in names], max_condition)
-    residuals = design @ solution - y
+    # Residuals as mean rolling distance per wheel (the equations are sums over four), m.
+    residuals = (design @ solution - y) / 4.0
     per_leg = tuple(
-        float(math.sqrt(np.mean(residuals[4 * j : 4 * j + 4] ** 2))) for j in range(len(legs))
+        float(math.sqrt(np.mean(residuals[idx] ** 2))) if idx else 0.0 for idx in leg_rows
     )
-    fitted = solution[:n_fit]
-    values = dict(zip(names, fitted.tolist(), strict=True))
+    values = dict(zip(names, solution.tolist(), strict=True))
     scales = prior.radius_scales
-    if FitParameter.RADIUS_SCALES in chosen:
+    if fit_rho:
         scales = (
             values["radius_scale.front_left"],
             values["radius_scale.front_right"],
@@ -254,7 +254,7 @@ def fit_geometry(
             values["radius_scale.rear_right"],
         )
     lateral_scale = prior.lateral_scale
-    if FitParameter.LATERAL_SCALE in chosen:
+    if fit_sigma:
         if not values["lateral_scale"] > 0.0:
             raise CalibrationError(
                 f"the strafe legs give 1/lateral_scale = {values['lateral_scale']:.4g}, not > 0: "

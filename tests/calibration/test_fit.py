@@ -17,7 +17,9 @@ from mecanum_drive.core.calibration import (
     geometry_patch,
     twist_integral,
 )
+from mecanum_drive.core.kinematics import MecanumKinematics
 from mecanum_drive.core.se2 import Twist, arc_displacement
+from mecanum_drive.core.wheels import WHEEL_ORDER
 
 R = 0.0762
 NOMINAL = Geometry(R, (1.0, 1.0, 1.0, 1.0), 0.47, 1.0)
@@ -34,17 +36,25 @@ SEQUENCE = {
 }
 
 
-def _leg(name: str, u: tuple[float, float, float], true: Geometry, *, known: bool = True) -> Leg:
-    """What the wheels of the true robot turn for the twist integral ``u`` (the constraint
-    r rho_i dphi_i = Ux + a_i Uy / s + b_i k Ut), and where it ends (the arc of ``u``)."""
-    ux, uy, ut = u
-    a = (-1.0, 1.0, 1.0, -1.0)
-    b = (-1.0, 1.0, -1.0, 1.0)
-    rot = tuple(
-        (ux + a[i] * uy / true.lateral_scale + b[i] * true.lx_plus_ly_m * ut)
-        / (true.wheel_radius_m * true.radius_scales[i])
-        for i in range(4)
+def _kinematics(geo: Geometry) -> MecanumKinematics:
+    # lx : ly = 0.25 : 0.22 as in the default configuration.
+    lx = geo.lx_plus_ly_m * 0.25 / 0.47
+    scales = dict(zip(WHEEL_ORDER, geo.radius_scales, strict=True))
+    return MecanumKinematics.standard(
+        geo.wheel_radius_m, lx, geo.lx_plus_ly_m - lx, scales, lateral_scale=geo.lateral_scale
     )
+
+
+def _leg(name: str, u: tuple[float, float, float], true: Geometry, *, known: bool = True) -> Leg:
+    """A leg commanded as the twist integral ``u`` by the host's nominal model: the wheels turn
+    as NOMINAL's inverse says, and the true robot, whose wheels then disagree, moves by the
+    least-squares twist of the wheels' rolling over the ground (equal traction)."""
+    rot = _kinematics(NOMINAL).inverse_array(*u)
+    # The least squares over the ground: each wheel's rolling r rho dphi weighs the same.
+    g = [true.wheel_radius_m * s * a for s, a in zip(true.radius_scales, rot, strict=True)]
+    ux = sum(g) / 4.0
+    uy = true.lateral_scale * (-g[0] + g[1] + g[2] - g[3]) / 4.0
+    ut = (-g[0] + g[1] - g[2] + g[3]) / (4.0 * true.lx_plus_ly_m)
     dx, dy, dth = arc_displacement(Twist(ux, uy, ut), 1.0)
     motion = LegMotion(dth, dx, dy) if known else LegMotion(dth)
     return Leg(name, (rot[0], rot[1], rot[2], rot[3]), motion)

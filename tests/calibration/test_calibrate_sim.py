@@ -1,0 +1,167 @@
+"""``mecanum-drive calibrate`` on the simulator, end to end: the fit, the patch, the course.
+
+The simulated robot's true geometry is wrong against the host's configuration by 3 % of radius
+on two wheels and 5 % of lx + ly (issue 15's criterion).  The whole calibration runs through the
+real host path (build_drive on python-can's virtual bus, the simulated boards on the other end).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mecanum_drive.cli.calibrate_cmd import SimTruth, simulated_drive
+from mecanum_drive.cli.shell import EXIT_OK, main
+from mecanum_drive.config import RobotConfig, load_config, parse_config
+from mecanum_drive.core.se2 import Twist
+from mecanum_drive.runtime.calibration import CalibrationRun, LegPlan
+from tests.conftest import DEFAULT_CONFIG
+
+pytestmark = pytest.mark.integration
+
+TRUE_LX_LY_M = 0.47 * 1.05
+TRUE_SCALES = {"front_left": 1.03, "rear_right": 0.97}
+#: Short legs at higher speed keep the run under ~15 s (the defaults take about 30 s).
+FAST = ["--distance", "0.5", "--speed", "0.5", "--angle", "120", "--angular-speed", "1.5"]
+
+
+def _tolerant(cfg: RobotConfig) -> dict[str, object]:
+    """The default configuration with timeouts a loaded test machine does not trip: the shared
+    machine stalls this process for 100-170 ms now and then (seen: 'host: stalled', boards'
+    COMMAND_TIMEOUT), which the real defaults rightly treat as a fault and the calibration
+    refuses.  Only timeouts change, nothing the fit sees."""
+    data = cfg.to_dict()
+    data["firmware"]["command_timeout_s"] = 0.6
+    data["health"].update(
+        status_timeout_s=1.5, feedback_timeout_s=1.0, receiver_timeout_s=1.0, arming_timeout_s=3.0
+    )
+    return data
+
+
+@pytest.fixture(scope="module")
+def host_config_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("calibrate") / "robot.yaml"
+    path.write_text(yaml.safe_dump(_tolerant(load_config(DEFAULT_CONFIG))), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def calibrated(host_config_path: Path) -> tuple[Path, str]:
+    """Run the calibration once; the patched configuration and the printed report."""
+    out = host_config_path.parent / "calibrated.yaml"
+    capture = pytest.MonkeyPatch()
+    import io
+    import sys
+
+    stdout = io.StringIO()
+    capture.setattr(sys, "stdout", stdout)
+    try:
+        status = main(
+            [
+                "calibrate",
+                "--config",
+                str(host_config_path),
+                *(f"--sim-radius-scale={w}={s}" for w, s in TRUE_SCALES.items()),
+                f"--sim-lx-ly={TRUE_LX_LY_M}",
+                *FAST,
+                "--write",
+                str(out),
+            ]
+        )
+    finally:
+        capture.undo()
+    assert status == EXIT_OK, stdout.getvalue()
+    return out, stdout.getvalue()
+
+
+def test_calibrate_on_the_simulator_fits_the_true_geometry(
+    calibrated: tuple[Path, str], host_config_path: Path
+) -> None:
+    out, report = calibrated
+    cfg = load_config(out)
+    # Tolerances: the simulator's truth is the least squares of the wheel *rates* (weights
+    # 1/radius^2), the fit's model that of the rolling over the ground (equal traction,
+    # docs/calibration.md); for 3 % wrong radii the two differ by 0.09 % on those wheels
+    # (1.0291 and 0.9691 fitted, also on noise-free synthetic legs).  Wheel-speed noise and
+    # encoder resolution add residuals of tens of micrometres per leg.  So 0.2 % on each scale
+    # and 0.3 % on lx + ly (two rotation legs only) hold with a margin of two.
+    for wheel, wcfg in cfg.wheels.items():
+        assert wcfg.radius_scale == pytest.approx(TRUE_SCALES.get(wheel.value, 1.0), abs=2e-3)
+    lx_ly = cfg.geometry.half_wheelbase_m + cfg.geometry.half_track_m
+    assert lx_ly == pytest.approx(TRUE_LX_LY_M, rel=3e-3)
+    # lx : ly kept (0.25 : 0.22), to the patch's 0.1 mm rounding.
+    assert cfg.geometry.half_wheelbase_m / cfg.geometry.half_track_m == pytest.approx(
+        0.25 / 0.22, abs=1e-3
+    )
+    # No skid in this simulator: the lateral scale stays 1, so the patch leaves it out.
+    assert cfg.geometry.lateral_scale == 1.0
+    patch = yaml.safe_load(report.split("# config patch")[1].split("\n", 1)[1])
+    assert set(patch) == {"geometry", "wheels"}
+    assert set(patch["geometry"]) == {"half_wheelbase_m", "half_track_m"}
+    assert set(patch["wheels"]) == {"front_left", "rear_right"}
+    # --write kept the input's comments and every other key.
+    written = out.read_text(encoding="utf-8")
+    source = host_config_path.read_text(encoding="utf-8")
+    assert written.count("\n") == source.count("\n")
+    assert "condition" in report
+    assert "residual" in report
+
+
+def _course_error(cfg: RobotConfig, truth_cfg: RobotConfig) -> tuple[float, float, float]:
+    """Drive a fixed course (straight, strafe, diagonal, turn, arc) through the host path on
+    the simulated boards of ``truth_cfg``; the odometry's end position error and heading error
+    against the truth, and the truth's path length."""
+    course = [
+        LegPlan("forward", Twist(0.5, 0.0, 0.0), 1.6, 0.8),
+        LegPlan("strafe", Twist(0.0, 0.4, 0.0), 1.2, 0.5),
+        LegPlan("diagonal", Twist(-0.3, -0.3, 0.0), 1.6, 0.7),
+        LegPlan("turn", Twist(0.0, 0.0, 1.2), 1.3, 1.6),
+        LegPlan("arc", Twist(0.4, 0.0, 0.6), 1.6, 0.6),
+    ]
+    with simulated_drive(cfg, truth_cfg) as (drive, runner):
+        truth = SimTruth(runner)
+        CalibrationRun(drive, truth).run(course)
+        end = runner.truth()
+        odom = drive.odometry.snapshot().pose
+    err_m = math.hypot(odom.x - end.pose.x, odom.y - end.pose.y)
+    err_rad = abs(math.remainder(odom.theta - end.pose.theta, math.tau))
+    return err_m, err_rad, end.distance_m
+
+
+def test_applying_the_patch_brings_the_course_error_below_half_a_percent(
+    calibrated: tuple[Path, str], host_config_path: Path
+) -> None:
+    host = load_config(host_config_path)
+    data = _tolerant(host)
+    for wheel, scale in TRUE_SCALES.items():
+        data["wheels"][wheel]["radius_scale"] = scale  # type: ignore[index]
+    ratio = TRUE_LX_LY_M / 0.47
+    geo = data["geometry"]
+    assert isinstance(geo, dict)
+    geo["half_wheelbase_m"] *= ratio
+    geo["half_track_m"] *= ratio
+    truth_cfg = parse_config(data)
+    before_m, before_rad, path_m = _course_error(host, truth_cfg)
+    after_m, after_rad, path_after_m = _course_error(load_config(calibrated[0]), truth_cfg)
+    print(
+        f"course {path_m:.2f} m: before {before_m / path_m:.2%} ({math.degrees(before_rad):.2f} "
+        f"deg), after {after_m / path_after_m:.3%} ({math.degrees(after_rad):.2f} deg)"
+    )
+    assert before_m / path_m > 0.01  # the wrong geometry is visible
+    assert after_m / path_after_m < 0.005
+
+
+def test_the_simulator_ignores_the_hosts_lateral_scale(robot_config: RobotConfig) -> None:
+    # geometry.lateral_scale is the host's model of the floor; the simulated robot's truth must
+    # not follow it, or a calibration on the simulator would fit its own assumption.
+    from mecanum_drive.sim.robot import SimulatedRobot
+
+    skewed = robot_config.replace(
+        geometry=dataclasses.replace(robot_config.geometry, lateral_scale=0.88)
+    )
+    plain = SimulatedRobot(robot_config).kinematics.forward_matrix
+    assert (SimulatedRobot(skewed).kinematics.forward_matrix == plain).all()
