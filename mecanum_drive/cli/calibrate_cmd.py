@@ -859,6 +859,9 @@ def _set_leaf(lines: list[str], path: tuple[str, ...], value: object) -> bool:
                 new_body = " " + new
             lines[i] = f"{m['indent']}{key}:{new_body}{hash_}{comment}\n"
             return True
+        if m["rest"].strip().startswith("{"):
+            # A one-line flow mapping (``front_left: {node_id: 0, ..., radius_scale: 1.0}``).
+            return depth == len(path) - 2 and _set_flow_leaf(lines, i, path[-1], value)
         # Descend: the block is the following lines indented deeper than this key.
         width = len(m["indent"])
         block_end = i + 1
@@ -871,3 +874,21 @@ def _set_leaf(lines: list[str], path: tuple[str, ...], value: object) -> bool:
             block_end += 1
         start, end = i + 1, block_end
     return False
+
+
+def _set_flow_leaf(lines: list[str], index: int, key: str, value: object) -> bool:
+    """Set ``key`` inside the one-line flow mapping on ``lines[index]``."""
+    line = lines[index]
+    open_at, close_at = line.find("{"), line.rfind("}")
+    if open_at < 0 or close_at < open_at or "{" in line[open_at + 1 : close_at]:
+        return False
+    inner = line[open_at + 1 : close_at]
+    entry = re.compile(rf"(^|,)(\s*){re.escape(key)}(\s*):(\s*)[^,]*")
+    if entry.search(inner):
+        inner = entry.sub(
+            lambda m: f"{m[1]}{m[2]}{key}{m[3]}:{m[4] or ' '}{value!r}", inner, count=1
+        )
+    else:
+        inner = f"{inner.rstrip()}, {key}: {value!r}"
+    lines[index] = line[: open_at + 1] + inner + line[close_at:]
+    return True
