@@ -19,8 +19,8 @@ The fit, each leg's residual, the fit's residual and condition, and the patch (Y
 changed keys) go to stdout; progress per leg to stderr.  A file is written only with
 ``--write PATH`` (the input configuration only if PATH names it; its comments are kept).
 Exit status: 0 after a fit, 1 when the fit is refused (ill-conditioned, a leg had a fault) or
-on a bus fault, 2 on a bad option, 78 on a configuration error, 130 after Ctrl-C (zero twist and
-DISARM sent first).
+on a bus fault, 2 on a bad option, 78 on a configuration error, 130 after Ctrl-C, SIGTERM or
+SIGHUP (zero twist and DISARM sent first).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import dataclasses
 import math
 import os
 import re
+import signal
 import sys
 import uuid
 from collections.abc import Callable, Iterator, Mapping
@@ -617,7 +618,9 @@ def _run(args: argparse.Namespace) -> int:
             f"{len(options.plans)} legs on {where}, truth from {options.source}; "
             "Ctrl-C stops at zero speed and disarms"
         )
-        stop = stack.enter_context(ExitRequest().capture())
+        # SIGTERM and SIGHUP stop the sequence at its next poll; SIGINT stays Python's
+        # KeyboardInterrupt, which also interrupts a prompt waiting on stdin.
+        stop = stack.enter_context(ExitRequest((signal.SIGTERM, signal.SIGHUP)).capture())
         legs = CalibrationRun(drive, truth, progress=_progress, stop_requested=stop.is_set).run(
             options.plans
         )

@@ -4,6 +4,10 @@
 from __future__ import annotations
 
 import math
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -13,7 +17,7 @@ from mecanum_drive.cli.calibrate_cmd import load_measurements, parse_measurement
 from mecanum_drive.cli.shell import EXIT_USAGE, main
 from mecanum_drive.errors import UsageError
 from mecanum_drive.runtime.calibration import LEG_NAMES
-from tests.conftest import DEFAULT_CONFIG
+from tests.conftest import DEFAULT_CONFIG, REPO_ROOT
 
 
 @pytest.mark.parametrize(
@@ -122,3 +126,34 @@ def test_calibrate_writes_nothing_without_write(
     assert main(["calibrate", "--speed", "0.9", "--angle", "300"]) == EXIT_USAGE
     capsys.readouterr()
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_calibrate_stops_on_a_signal_during_a_leg(signum: signal.Signals) -> None:
+    # A real process on the simulator: the signal arrives while the first leg drives; the
+    # sequence ends (zero twist, DISARM, the drive stopped) and the command exits 130.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mecanum_drive", "calibrate"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO_ROOT,
+    )
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if "leg 1/6 forward: vx=" in line:
+                break
+        else:
+            pytest.fail(f"no first leg (exit {proc.wait()})")
+        time.sleep(0.3)
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert "calibration fit" not in out
