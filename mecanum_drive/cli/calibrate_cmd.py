@@ -700,9 +700,10 @@ def _check_patch(args: argparse.Namespace, patch: Mapping[str, Any]) -> None:
     try:
         parse_config(_merged(load_yaml_file(path), patch), f"{path} with the patch")
     except ConfigError as exc:
+        problems = "; ".join(str(issue) for issue in exc.issues)
         raise CalibrationError(
-            f"the fitted values do not make a valid configuration ({exc}); check the sequence "
-            "and the wheels' directions"
+            f"the fitted values do not make a valid configuration ({problems}); check the "
+            "measurements, the sequence and the wheels' directions"
         ) from exc
 
 

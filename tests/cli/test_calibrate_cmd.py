@@ -157,3 +157,16 @@ def test_calibrate_stops_on_a_signal_during_a_leg(signum: signal.Signals) -> Non
     assert proc.returncode == 130, err
     assert "interrupted" in err
     assert "calibration fit" not in out
+
+
+def test_a_fit_outside_the_configs_bounds_is_refused_in_one_line() -> None:
+    import argparse
+
+    from mecanum_drive.cli.calibrate_cmd import _check_patch
+    from mecanum_drive.core.calibration import CalibrationError
+
+    patch = {"wheels": {"front_left": {"radius_scale": 2.04}}}
+    with pytest.raises(CalibrationError) as info:
+        _check_patch(argparse.Namespace(config=DEFAULT_CONFIG), patch)
+    assert "wheels.front_left.radius_scale: got 2.04" in str(info.value)
+    assert "\n" not in str(info.value)
