@@ -220,3 +220,60 @@ def test_plan_never_exceeds_the_configured_limits(host: RobotConfig) -> None:
         plan_sequence(
             cfg, distance_m=1.0, speed_mps=0.3, angle_rad=math.pi, angular_speed_radps=0.8
         )
+
+
+def test_measured_source_on_a_configured_bus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The hardware path: the command opens the bus the options name (-i/-c, as run does) and
+    # wires the drive there; here the simulated boards answer on that virtual channel.  The
+    # measurements are the nominal legs (the true robot is the configured one), so the fit is
+    # close to the configuration.
+    import uuid
+
+    from mecanum_drive.sim.robot import SimulatedRobot
+    from mecanum_drive.sim.runner import SimRunner
+
+    cfg = parse_config(_tolerant(load_config(DEFAULT_CONFIG)))
+    config_path = tmp_path / "robot.yaml"
+    config_path.write_text(yaml.safe_dump(cfg.to_dict()), encoding="utf-8")
+    measured = {
+        "forward": {"dx_m": 0.5, "dy_m": 0.0, "dtheta_deg": 0.0},
+        "back": {"dx_m": -0.5, "dy_m": 0.0, "dtheta_deg": 0.0},
+        "strafe_left": {"dx_m": 0.0, "dy_m": 0.5, "dtheta_deg": 0.0},
+        "strafe_right": {"dx_m": 0.0, "dy_m": -0.5, "dtheta_deg": 0.0},
+        "rotate_ccw": {"dtheta_deg": 120.0},
+        "rotate_cw": {"dtheta_deg": -120.0},
+    }
+    measured_path = tmp_path / "measured.yaml"
+    measured_path.write_text(yaml.safe_dump(measured), encoding="utf-8")
+    channel = f"calibrate-test-{uuid.uuid4().hex[:8]}"
+    robot = SimulatedRobot(cfg.replace(can=dataclasses.replace(cfg.can, channel=channel)))
+    with SimRunner.open(robot, interface="virtual", channel=channel):
+        status = main(
+            [
+                "calibrate",
+                "--config",
+                str(config_path),
+                "--source",
+                "measured",
+                "--measured",
+                str(measured_path),
+                "-i",
+                "virtual",
+                "-c",
+                channel,
+                "--distance",
+                "0.5",
+                "--speed",
+                "0.5",
+                "--angle",
+                "120",
+                "--angular-speed",
+                "1.5",
+            ]
+        )
+    captured = capsys.readouterr()
+    assert status == EXIT_OK, captured.err
+    assert f"legs on virtual:{channel}, truth from measured" in captured.err
+    assert "calibration fit: 6 legs, truth from measured" in captured.out
