@@ -404,8 +404,15 @@ class MeasuredTruth:
         self.asks_user = answers is None
 
     def begin(self, leg: LegPlan) -> None:
-        if self.asks_user:
-            self._prompt(f"{leg.name}: mark the robot's position and heading now")
+        if not self.asks_user:
+            return
+        # Nothing moves until the person says so: the drive arms after this answer.
+        self._prompt(
+            f"{leg.name} next: mark the robot's position and heading, stand clear, and press "
+            "Enter to drive it"
+        )
+        if not self._stdin.readline():
+            raise CalibrationError(f"leg {leg.name!r}: stdin closed before it started")
 
     def poll(self) -> None:
         return None

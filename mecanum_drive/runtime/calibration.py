@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from firmware_proto.messages import FeedbackFlags
 from mecanum_drive.command.drive_state import DriveState, Request
 from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.calibration import CalibrationError, Leg, LegMotion
@@ -137,7 +138,7 @@ class TruthSource(Protocol):
     asks_user: bool
 
     def begin(self, leg: LegPlan) -> None:
-        """The robot stands still at the leg's start."""
+        """The robot stands still at the leg's start (before the drive arms for it)."""
         ...
 
     def poll(self) -> None:
@@ -192,9 +193,10 @@ class CalibrationRun:
         legs: list[Leg] = []
         try:
             for index, plan in enumerate(plans, 1):
+                # Before arming: a source that asks a person lets them stand clear first.
+                self._truth.begin(plan)
                 self._arm()
                 self._settle(plan.name)
-                self._truth.begin(plan)
                 start = self._encoder_counts(plan.name)
                 self._progress(
                     f"leg {index}/{len(plans)} {plan.name}: vx={plan.twist.vx:g} m/s "
@@ -232,6 +234,7 @@ class CalibrationRun:
         loop = self._drive.loop
         if self._state() is DriveState.ACTIVE:
             return
+        self._wait_boards_disarmed()
         loop.request(Request.ARM)
         deadline = self._clock() + self._cfg.health.arming_timeout_s + 1.0
         while (state := self._state()) is not DriveState.ACTIVE:
@@ -240,6 +243,20 @@ class CalibrationRun:
                 raise CalibrationError(
                     f"the drive did not arm ({state.value}: {loop.health().reason})"
                 )
+            self._sleep(_POLL_S)
+
+    def _wait_boards_disarmed(self) -> None:
+        """Before arming again: until every board's newest feedback shows the disarm.  ARMING
+        takes a board's newest report as its state, so an ARMED report sent before the board
+        processed the DISARM would make the drive ACTIVE at once and then FAULT on the board's
+        next, disarmed, frame ('not armed (WheelFeedback: ARMED flag clear)': seen on a
+        disarm, measure, re-arm at once)."""
+        deadline = self._clock() + 1.0
+        while self._clock() < deadline:
+            feedback = self._drive.hardware.snapshot().feedback
+            if not any(int(s.flags) & int(FeedbackFlags.ARMED) for s in feedback.values()):
+                return
+            self._check_stop()
             self._sleep(_POLL_S)
 
     def _disarm(self) -> None:

@@ -111,13 +111,18 @@ class _Reader(io.StringIO):
     """stdin of a user who measures each leg exactly (the simulator's truth), and who is only
     asked while the drive is disarmed."""
 
-    def __init__(self, sim: SimTruth, drive: object) -> None:
+    def __init__(self, sim: SimTruth, drive: object, prompts: list[str]) -> None:
         super().__init__()
         self._sim = sim
         self._drive = drive
+        self.prompts = prompts
         self.asked_disarmed = 0
 
     def readline(self, size: int | None = -1) -> str:
+        if self.prompts and "press Enter" in self.prompts[-1]:
+            # Asked before the leg arms: the drive must not be ACTIVE yet.
+            assert self._drive.loop.state is not DriveState.ACTIVE  # type: ignore[attr-defined]
+            return "\n"
         state = wait_for(
             lambda: self._drive.loop.state is DriveState.DISABLED,  # type: ignore[attr-defined]
             2.0,
@@ -153,7 +158,7 @@ def test_measured_source_asks_while_disarmed_and_fits(host: RobotConfig) -> None
     prompts: list[str] = []
     with simulated_drive(host, _wrong(host)) as (drive, runner):
         sim = SimTruth(runner)
-        reader = _Reader(sim, drive)
+        reader = _Reader(sim, drive, prompts)
         truth = _UserAtTheSimulator(sim, MeasuredTruth(None, reader, prompts.append))
         legs = CalibrationRun(drive, truth).run(_short(host))
         _stopped_and_disarmed(drive, runner)
