@@ -1,4 +1,5 @@
-"""The calibration sequence on a wired drive: plan the legs, drive each one, record the wheels.
+"""The calibration sequence on a wired drive: plan the legs, drive each one, record the wheels;
+and the truth sources that need no simulator (the user's measurement, the IMU).
 
 The thin shell around :mod:`mecanum_drive.core.calibration`: it arms the drive only once the
 plan is checked, drives each leg with a constant twist for its planned time, waits for the
@@ -13,14 +14,15 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import IO, Any, Protocol
 
 from firmware_proto.messages import FeedbackFlags
+from mecanum_drive.bus.port import DriveHardware
 from mecanum_drive.command.drive_state import DriveState, Request
 from mecanum_drive.config import RobotConfig
-from mecanum_drive.core.calibration import CalibrationError, Leg, LegMotion
+from mecanum_drive.core.calibration import CalibrationError, Geometry, Leg, LegMotion
 from mecanum_drive.core.se2 import Twist
 from mecanum_drive.core.wheels import WHEEL_ORDER
 from mecanum_drive.odometry.encoders import wrap_counts_delta
@@ -337,3 +339,118 @@ class CalibrationRun:
 
 def _fmt(value: float | None) -> str:
     return "?" if value is None else f"{value:.4f}"
+
+
+# ------------------------------------------------------------------------------------------------
+# Truth sources without a simulator (the simulator's own is the command's: it needs sim/)
+# ------------------------------------------------------------------------------------------------
+
+
+class MeasuredTruth:
+    """The user's measurement: from ``--measured`` or asked on stdin after each leg."""
+
+    def __init__(
+        self,
+        answers: Mapping[str, LegMotion] | None,
+        stdin: IO[str],
+        prompt: Callable[[str], None],
+    ) -> None:
+        self._answers = answers
+        self._stdin = stdin
+        self._prompt = prompt
+        self.asks_user = answers is None
+
+    def begin(self, leg: LegPlan) -> None:
+        if not self.asks_user:
+            return
+        # Nothing moves until the person says so: the drive arms after this answer.
+        self._prompt(
+            f"{leg.name} next: mark the robot's position and heading, stand clear, and press "
+            "Enter to drive it"
+        )
+        if not self._stdin.readline():
+            raise CalibrationError(f"leg {leg.name!r}: stdin closed before it started")
+
+    def poll(self) -> None:
+        return None
+
+    def end(self, leg: LegPlan) -> LegMotion:
+        if self._answers is not None:
+            return self._answers[leg.name]
+        for _attempt in range(3):
+            self._prompt(
+                f"{leg.name}: the drive is disarmed; measure from the mark, in the robot's "
+                "start frame, and type 'DX_M DY_M DTHETA_DEG' (forward, left, counter-"
+                "clockwise) or 'DTHETA_DEG' alone:"
+            )
+            line = self._stdin.readline()
+            if not line:
+                raise CalibrationError(f"leg {leg.name!r}: stdin closed before its measurement")
+            motion = parse_measurement(line)
+            if motion is not None:
+                return motion
+            self._prompt(f"not understood: {line.strip()!r}")
+        raise CalibrationError(f"leg {leg.name!r}: no usable measurement after 3 tries")
+
+
+def parse_measurement(line: str) -> LegMotion | None:
+    """``DX_M DY_M DTHETA_DEG`` or ``DTHETA_DEG``; None when it is neither."""
+    try:
+        values = [float(v) for v in line.replace(",", " ").split()]
+    except ValueError:
+        return None
+    if not all(math.isfinite(v) for v in values):
+        return None
+    if len(values) == 3:
+        return LegMotion(math.radians(values[2]), values[0], values[1])
+    if len(values) == 1:
+        return LegMotion(math.radians(values[0]))
+    return None
+
+
+class ImuTruth:
+    """The chassis IMU's yaw rate, integrated over the leg (each new sample's rate over the
+    interval since the previous one); yaw only."""
+
+    asks_user = False
+
+    def __init__(self, hardware: DriveHardware) -> None:
+        self._hardware = hardware
+        self._last_s: float | None = None
+        self._angle = 0.0
+        self._samples = 0
+
+    def begin(self, leg: LegPlan) -> None:
+        imu = self._hardware.snapshot().imu
+        self._last_s = None if imu is None else imu.stamp_s
+        self._angle = 0.0
+        self._samples = 0
+
+    def poll(self) -> None:
+        imu = self._hardware.snapshot().imu
+        if imu is None or (self._last_s is not None and imu.stamp_s <= self._last_s):
+            return
+        if not imu.valid:
+            raise CalibrationError("the IMU reports its yaw rate invalid")
+        if self._last_s is not None:
+            self._angle += imu.yaw_rate_radps * (imu.stamp_s - self._last_s)
+            self._samples += 1
+        self._last_s = imu.stamp_s
+
+    def end(self, leg: LegPlan) -> LegMotion:
+        self.poll()
+        if self._samples == 0:
+            raise CalibrationError(f"leg {leg.name!r}: no IMU yaw-rate frames arrived")
+        return LegMotion(self._angle)
+
+
+def prior_geometry(cfg: RobotConfig) -> Geometry:
+    """The configuration's values of what the fit estimates."""
+    geo = cfg.geometry
+    scales = tuple(cfg.wheels[w].radius_scale for w in WHEEL_ORDER)
+    return Geometry(
+        geo.wheel_radius_m,
+        (scales[0], scales[1], scales[2], scales[3]),
+        geo.half_wheelbase_m + geo.half_track_m,
+        geo.lateral_scale,
+    )

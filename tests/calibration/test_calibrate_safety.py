@@ -11,13 +11,19 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mecanum_drive.cli.calibrate_cmd import MeasuredTruth, SimTruth, simulated_drive
+from mecanum_drive.cli.calibrate_cmd import SimTruth, simulated_drive
 from mecanum_drive.cli.shell import EXIT_OK, main
 from mecanum_drive.command.drive_state import DriveState
 from mecanum_drive.config import RobotConfig, load_config, parse_config
 from mecanum_drive.core.calibration import CalibrationError, LegMotion, fit_geometry
 from mecanum_drive.core.wheels import Wheel
-from mecanum_drive.runtime.calibration import CalibrationRun, LegPlan, plan_sequence
+from mecanum_drive.runtime.calibration import (
+    CalibrationRun,
+    LegPlan,
+    MeasuredTruth,
+    plan_sequence,
+    prior_geometry,
+)
 from mecanum_drive.sim.faults import LatchFault
 from tests.calibration.test_calibrate_sim import TRUE_LX_LY_M, _tolerant
 from tests.conftest import DEFAULT_CONFIG
@@ -153,8 +159,6 @@ class _UserAtTheSimulator:
 
 
 def test_measured_source_asks_while_disarmed_and_fits(host: RobotConfig) -> None:
-    from mecanum_drive.cli.calibrate_cmd import prior_geometry
-
     prompts: list[str] = []
     with simulated_drive(host, _wrong(host)) as (drive, runner):
         sim = SimTruth(runner)

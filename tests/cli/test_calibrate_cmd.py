@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mecanum_drive.cli.calibrate_cmd import load_measurements, parse_measurement, patch_yaml_text
+from mecanum_drive.cli.calibrate_cmd import load_measurements, patch_yaml_text
 from mecanum_drive.cli.shell import EXIT_USAGE, main
 from mecanum_drive.errors import UsageError
-from mecanum_drive.runtime.calibration import LEG_NAMES
+from mecanum_drive.runtime.calibration import LEG_NAMES, parse_measurement
 from tests.conftest import DEFAULT_CONFIG, REPO_ROOT
 
 
