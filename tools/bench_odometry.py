@@ -29,8 +29,13 @@ EKF step time: the clean run's cycles (the loop's snapshots) are replayed into a
 feed, timing each call (``Odometry.update`` plus the snapshot the daemon publishes): median and
 p99, so a changed filter can be compared against this one on the same recording.
 
-Usage: ``.venv/bin/python tools/bench_odometry.py [--config PATH] [--seed N] [--json PATH]
-[--quick]``
+With ``--sim-truth-config PATH`` the simulated robot is built from that file (its true
+geometry and radius scales) while the host believes ``--config``: the check of a calibration
+(docs/calibration.md) runs the benchmark before and after applying ``mecanum-drive calibrate``'s
+patch to the host's file.
+
+Usage: ``.venv/bin/python tools/bench_odometry.py [--config PATH] [--sim-truth-config PATH]
+[--seed N] [--json PATH] [--quick] [--case NAME]``
 """
 
 from __future__ import annotations
@@ -268,11 +273,19 @@ def configure(cfg: RobotConfig, case: Case) -> RobotConfig:
 
 
 def run_case(
-    base: RobotConfig, case: Case, seed: int, record: list[tuple[float, CycleResult, RxSnapshot]]
+    base: RobotConfig,
+    case: Case,
+    seed: int,
+    record: list[tuple[float, CycleResult, RxSnapshot]],
+    truth_base: RobotConfig | None = None,
 ) -> dict[str, Any]:
-    """One lock-step run: the EKF and dead reckoning against the truth."""
+    """One lock-step run: the EKF and dead reckoning against the truth.
+
+    :param truth_base: the simulated robot's own configuration (its true geometry and radius
+        scales), default ``base``: the host believes ``base``.
+    """
     cfg = configure(base, case)
-    robot = SimulatedRobot(cfg, seed=seed)
+    robot = SimulatedRobot(configure(truth_base or base, case), seed=seed)
     starts, end_s = leg_starts(case.course)
     slip_windows: list[tuple[float, float, Wheel]] = []
     if case.slip:
@@ -438,8 +451,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="a few seconds per case (smoke)")
     parser.add_argument("--case", action="append", help="run only these cases (repeatable)")
+    parser.add_argument(
+        "--sim-truth-config",
+        type=Path,
+        default=None,
+        help="the simulated robot's true configuration (geometry, radius scales), when it "
+        "differs from the host's --config: e.g. to check a calibration's patch",
+    )
     args = parser.parse_args(argv)
     cfg = load_config(args.config)
+    truth_cfg = load_config(args.sim_truth_config) if args.sim_truth_config else None
     results = []
     timing = None
     for case in cases(args.quick):
@@ -447,7 +468,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         record: list[tuple[float, CycleResult, RxSnapshot]] = []
         t0 = time.perf_counter()
-        results.append(run_case(cfg, case, args.seed, record))
+        results.append(run_case(cfg, case, args.seed, record, truth_cfg))
         results[-1]["wall_s"] = time.perf_counter() - t0
         if case.name == "clean":
             timing = time_feed(cfg, record)
@@ -455,6 +476,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = {
         "seed": args.seed,
         "quick": args.quick,
+        "config": str(args.config) if args.config else "embedded default",
+        "sim_truth_config": str(args.sim_truth_config) if args.sim_truth_config else "= config",
         "host_lateral_scale": (
             1.0 - LATERAL_SKID if host_corrects_skid(cfg) else "absent: skid cases uncorrected"
         ),
