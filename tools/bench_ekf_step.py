@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""EKF step cost, this tree against a baseline tree (default ``main``), in one run.
+"""EKF step cost, this tree against a baseline tree (default ``1ba0fc6``: before issue 15).
 
 Not a test: it prints a table and writes ``out/bench_ekf_step.json``.  Until the odometry
 benchmark (``tools/bench_odometry.py``) has an EKF-timing mode of its own, this measures what one
@@ -142,7 +142,11 @@ def _run_worker(tree: Path, cycles: int, imu: bool) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--baseline", default="main", help="git ref of the baseline tree")
+    parser.add_argument(
+        "--baseline",
+        default="1ba0fc6",
+        help="git ref of the baseline tree (default: 1ba0fc6, main before issue 15's filter)",
+    )
     parser.add_argument("--cycles", type=int, default=3000, help="control cycles per run")
     parser.add_argument("--repeat", type=int, default=3, help="runs per tree and mode")
     parser.add_argument("--imu", action="store_true", help=argparse.SUPPRESS)
