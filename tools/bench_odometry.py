@@ -17,7 +17,8 @@ holonomic arc) is the twist handed to the loop, which limits it as in the daemon
 seed and course: ``clean``; ``slip`` (one wheel at a time on a slippery patch, traction
 0.25-0.5); ``skid`` (``sim.lateral_skid`` 0.12; the host's ``geometry.lateral_scale`` set to 0.88
 where the configuration has that key, else the host uncorrected, as the JSON says);
-``slip+imu`` (slip with ``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure strafe leg,
+``slip+skid`` (both: the issue's 60 s course target); ``slip+imu`` (slip with
+``firmware.imu_period_s`` 0.01); ``strafe+skid`` (a pure strafe leg,
 12 s at 0.5 m/s to the left, with the skid).  A slip is a wheel on a patch with little traction
 whose drive over-runs its command (``Slip.spin`` 0.3-0.5): without the spin a slipping wheel
 held at its command does not slide (docs/sim.md, "Traction").  Dead reckoning,
@@ -141,6 +142,7 @@ def cases(quick: bool) -> tuple[Case, ...]:
         Case("clean", course),
         Case("slip", course, slip=True),
         Case("skid", course, skid=True),
+        Case("slip+skid", course, slip=True, skid=True),
         Case("slip+imu", course, slip=True, imu=True),
         Case("strafe+skid", strafe, skid=True),
     )
