@@ -229,6 +229,13 @@ class DriveStateMachine:
             for problem in (board.status_problem, board.feedback_problem):
                 if problem is not None:
                     return problem
+            if board.armed:
+                # An ARMED report from before the DISARM took effect (a re-arm right after a
+                # disarm): ARMING would take it for the answer to its ARM, go ACTIVE, and fault
+                # on the board's next frame, which says disarmed.  Wait until it shows the
+                # disarm (the DISARM is repeated meanwhile).
+                message = _FEEDBACK if board.armed_from == _FEEDBACK else _STATUS
+                return Reason(name, reasons.STILL_ARMED, message, "waiting for the DISARM to take")
         return None
 
     def _silent(self, boards: Sequence[BoardView]) -> Reason | None:
@@ -330,6 +337,12 @@ class DriveStateMachine:
                 self._reason = f"arm refused: {problem}"
             else:
                 self._reason = f"arm pending: {problem}"
+                if (
+                    problem.rule == reasons.STILL_ARMED
+                    and now_s - self._last_resend_s >= DISARM_RESEND_S
+                ):
+                    self._last_resend_s = now_s
+                    actions.append(BoardAction.DISARM)
 
         state = self._state
         if state in (DriveState.ARMING, DriveState.ACTIVE):

@@ -51,6 +51,9 @@ FAULT = "fault"
 IN_FAULT = "in FAULT"
 #: The board is not (no longer) armed while the drive needs it armed.
 NOT_ARMED = "not armed"
+#: An arm request waits: the board still reports ARMED from before the drive's DISARM took
+#: effect (arming on that report would go ACTIVE on a stale frame and fault on the next one).
+STILL_ARMED = "still armed"
 #: The board implements another protocol major than the DBC's ProtocolVersion.
 FIRMWARE_MISMATCH = "firmware mismatch"
 #: The control loop did not run for longer than the boards' command watchdog.
@@ -87,6 +90,7 @@ RULES = (
     FAULT,
     IN_FAULT,
     NOT_ARMED,
+    STILL_ARMED,
     ARMING_TIMED_OUT,
 )
 

@@ -288,3 +288,28 @@ def test_a_stream_in_init_holds_an_arm_back_but_faults_nothing() -> None:
     assert fsm.step(0.1, boards(), True).state is DriveState.ARMING
     out = fsm.step(0.15, boards(all_armed=True, status_problem=starting), True)
     assert out.state is DriveState.ACTIVE
+
+
+def test_a_rearm_waits_until_the_boards_show_the_disarm() -> None:
+    """Found by the calibration (issue 15): re-arming right after a disarm went ARMING on the
+    boards' ARMED reports from before the DISARM took effect, ACTIVE on them, and FAULT ("not
+    armed (WheelFeedback: ARMED flag clear)") on the next frame.  The arm now waits, says why,
+    and repeats the DISARM until every board shows it."""
+    fsm = active_fsm()
+    fsm.request(Request.DISARM)
+    assert fsm.step(0.1, boards(all_armed=True), True).state is DriveState.DISABLED
+    fsm.request(Request.ARM)
+    # The boards' next frames still say ARMED (sent before they read the DISARM).
+    out = fsm.step(0.11, boards(all_armed=True), True)
+    assert out.state is DriveState.DISABLED
+    assert BoardAction.ARM not in out.actions
+    assert out.reason == (
+        "arm pending: front_left: still armed (WheelStatus: waiting for the DISARM to take)"
+    )
+    assert fsm.step(0.2, boards(all_armed=True), True).actions == ()
+    assert fsm.step(0.31, boards(all_armed=True), True).actions == (BoardAction.DISARM,)
+    # Disarmed now: the arm goes ahead and ACTIVE follows the boards' answer to it.
+    out = fsm.step(0.4, boards(), True)
+    assert out.state is DriveState.ARMING
+    assert out.actions == (BoardAction.ARM,)
+    assert fsm.step(0.45, boards(all_armed=True), True).state is DriveState.ACTIVE
