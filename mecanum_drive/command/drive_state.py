@@ -29,6 +29,7 @@ Ages count up to the receive thread's last wake-up, so a hung receive thread sho
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,6 +46,9 @@ _FEEDBACK = "WheelFeedback"
 ARM_RESEND_S = 0.2
 #: While FAULT, re-send DISARM this often; while ESTOP, re-send EStop this often.
 DISARM_RESEND_S = 0.2
+#: How long after a DISARM an arm request waits for the boards to show it, s: their ARMED
+#: reports meanwhile may predate it (a status every 0.1 s, a feedback every 10 ms by default).
+DISARM_SETTLE_S = 0.5
 ESTOP_RESEND_S = 0.1
 
 
@@ -129,6 +133,7 @@ class DriveStateMachine:
         self._cause: Reason | None = None
         self._entered_at_s = 0.0
         self._last_resend_s = 0.0
+        self._last_disarm_s = -math.inf
         self._pending: list[Request] = []
         #: An arm request waits (up to the arming timeout) for boards whose status is in flight,
         #: e.g. right after clear_faults, before it is refused.
@@ -229,13 +234,28 @@ class DriveStateMachine:
             for problem in (board.status_problem, board.feedback_problem):
                 if problem is not None:
                     return problem
+        return None
+
+    def _still_armed(self, boards: Sequence[BoardView], now_s: float) -> Reason | None:
+        """Within :data:`DISARM_SETTLE_S` of a DISARM, the first board still reporting ARMED.
+
+        Such a report is from before the DISARM took effect (a re-arm right after a disarm):
+        ARMING would take it for the answer to its ARM, go ACTIVE, and fault on the board's
+        next frame, which says disarmed.  Later than that, an ARMED board is taken as armed
+        (a board that ignores DISARM arms as it did before this rule)."""
+        waited_s = now_s - self._last_disarm_s
+        if waited_s >= DISARM_SETTLE_S:
+            return None
+        for board in boards:
             if board.armed:
-                # An ARMED report from before the DISARM took effect (a re-arm right after a
-                # disarm): ARMING would take it for the answer to its ARM, go ACTIVE, and fault
-                # on the board's next frame, which says disarmed.  Wait until it shows the
-                # disarm (the DISARM is repeated meanwhile).
                 message = _FEEDBACK if board.armed_from == _FEEDBACK else _STATUS
-                return Reason(name, reasons.STILL_ARMED, message, "waiting for the DISARM to take")
+                return Reason(
+                    board.wheel.value,
+                    reasons.STILL_ARMED,
+                    message,
+                    f"{waited_s:.3f} s after the DISARM, waiting up to {DISARM_SETTLE_S:g} s "
+                    "for it to take",
+                )
         return None
 
     def _silent(self, boards: Sequence[BoardView]) -> Reason | None:
@@ -327,7 +347,7 @@ class DriveStateMachine:
         if self._state is DriveState.DISABLED and self._arm_deadline_s is not None:
             problem = self._first_problem(
                 boards, receiver_alive, host_problems, need_armed=False, to_arm=True
-            )
+            ) or self._still_armed(boards, now_s)
             if problem is None:
                 self._arm_deadline_s = None
                 actions.append(BoardAction.ARM)
@@ -337,12 +357,6 @@ class DriveStateMachine:
                 self._reason = f"arm refused: {problem}"
             else:
                 self._reason = f"arm pending: {problem}"
-                if (
-                    problem.rule == reasons.STILL_ARMED
-                    and now_s - self._last_resend_s >= DISARM_RESEND_S
-                ):
-                    self._last_resend_s = now_s
-                    actions.append(BoardAction.DISARM)
 
         state = self._state
         if state in (DriveState.ARMING, DriveState.ACTIVE):
@@ -383,6 +397,8 @@ class DriveStateMachine:
             self._last_resend_s = now_s
             actions.append(BoardAction.DISARM)
 
+        if BoardAction.DISARM in actions:
+            self._last_disarm_s = now_s
         return StateOutput(
             state=self._state,
             reason=self._reason,

@@ -293,8 +293,8 @@ def test_a_stream_in_init_holds_an_arm_back_but_faults_nothing() -> None:
 def test_a_rearm_waits_until_the_boards_show_the_disarm() -> None:
     """Found by the calibration (issue 15): re-arming right after a disarm went ARMING on the
     boards' ARMED reports from before the DISARM took effect, ACTIVE on them, and FAULT ("not
-    armed (WheelFeedback: ARMED flag clear)") on the next frame.  The arm now waits, says why,
-    and repeats the DISARM until every board shows it."""
+    armed (WheelFeedback: ARMED flag clear)") on the next frame.  Within DISARM_SETTLE_S of the
+    DISARM the arm now waits for the boards to show it, and says why."""
     fsm = active_fsm()
     fsm.request(Request.DISARM)
     assert fsm.step(0.1, boards(all_armed=True), True).state is DriveState.DISABLED
@@ -302,14 +302,28 @@ def test_a_rearm_waits_until_the_boards_show_the_disarm() -> None:
     # The boards' next frames still say ARMED (sent before they read the DISARM).
     out = fsm.step(0.11, boards(all_armed=True), True)
     assert out.state is DriveState.DISABLED
-    assert BoardAction.ARM not in out.actions
+    assert out.actions == ()
     assert out.reason == (
-        "arm pending: front_left: still armed (WheelStatus: waiting for the DISARM to take)"
+        "arm pending: front_left: still armed (WheelStatus: 0.010 s after the DISARM, "
+        "waiting up to 0.5 s for it to take)"
     )
-    assert fsm.step(0.2, boards(all_armed=True), True).actions == ()
-    assert fsm.step(0.31, boards(all_armed=True), True).actions == (BoardAction.DISARM,)
+    assert fsm.step(0.2, boards(all_armed=True), True).state is DriveState.DISABLED
     # Disarmed now: the arm goes ahead and ACTIVE follows the boards' answer to it.
-    out = fsm.step(0.4, boards(), True)
+    out = fsm.step(0.25, boards(), True)
     assert out.state is DriveState.ARMING
     assert out.actions == (BoardAction.ARM,)
-    assert fsm.step(0.45, boards(all_armed=True), True).state is DriveState.ACTIVE
+    assert fsm.step(0.3, boards(all_armed=True), True).state is DriveState.ACTIVE
+
+
+def test_boards_still_armed_after_the_settle_time_are_taken_as_armed() -> None:
+    """A board that keeps reporting ARMED DISARM_SETTLE_S after the DISARM is not a stale
+    report: the arm goes ahead as before the rule (so a board that ignores DISARM, or a
+    replayed session, does not block arming for ever)."""
+    fsm = active_fsm()
+    fsm.request(Request.DISARM)
+    assert fsm.step(0.1, boards(all_armed=True), True).state is DriveState.DISABLED
+    fsm.request(Request.ARM)
+    assert fsm.step(0.5, boards(all_armed=True), True).state is DriveState.DISABLED
+    out = fsm.step(0.6, boards(all_armed=True), True)
+    assert out.actions == (BoardAction.ARM,)
+    assert out.state is DriveState.ACTIVE  # ARMING and, on the same reports, ACTIVE
