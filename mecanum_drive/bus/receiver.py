@@ -29,6 +29,7 @@ never sees a half-built sample (samples are immutable).
 from __future__ import annotations
 
 import enum
+import threading
 from collections import defaultdict, deque
 from dataclasses import dataclass
 
@@ -258,6 +259,12 @@ class FrameReceiver:
         self._decode_errors: dict[str, int] = {}
         self._arrivals: deque[Arrival] = deque(maxlen=ARRIVAL_WINDOW)
         self._next_seq = 0
+        # Guards what snapshot() copies against the receive thread's writes.  A deque append
+        # and a copy of it are not atomic together under the GIL: a copy that lets another
+        # thread run (a collection running a finalizer) met an append midway and raised
+        # "deque mutated during iteration" in the control cycle (tools/fuzz frames, bus
+        # harness).
+        self._lock = threading.Lock()
         self.unwrapper = FeedbackUnwrapper(self._codec)
         """Unwraps each board's position and sample time (receive thread only)."""
 
@@ -298,12 +305,14 @@ class FrameReceiver:
             if not self._counter_ok(type(decoded), wheel, decoded.counter):
                 return kind  # a repeated counter: a stuck sender, dropped (counted)
             if isinstance(decoded, WheelStatus):
-                self._status[wheel] = StatusSample(decoded, now_s)
+                status = StatusSample(decoded, now_s)
+                with self._lock:
+                    self._status[wheel] = status
                 return kind
             if bus_stamp_s is None:
                 rx.reader_stamped += 1
             position_counts, board_time_s = self.unwrapper.update(wheel, decoded, stamp_s)
-            self._feedback[wheel] = FeedbackSample(
+            sample = FeedbackSample(
                 position_counts,
                 decoded.velocity_radps,
                 decoded.flags,
@@ -312,6 +321,8 @@ class FrameReceiver:
                 bus_stamp_s,
                 board_time_s,
             )
+            with self._lock:
+                self._feedback[wheel] = sample
             return kind
         if isinstance(decoded, ImuYawRate):
             self._arrive(StreamKind.IMU, None, stamp_s, decoded.counter)
@@ -329,8 +340,10 @@ class FrameReceiver:
         counter: int | None,
         error: str | None = None,
     ) -> None:
-        """Hand one frame of a supervised stream over (a deque append: atomic under the GIL)."""
-        self._arrivals.append(Arrival(self._next_seq, kind, wheel, stamp_s, counter, error))
+        """Hand one frame of a supervised stream over."""
+        arrival = Arrival(self._next_seq, kind, wheel, stamp_s, counter, error)
+        with self._lock:
+            self._arrivals.append(arrival)
         self._next_seq += 1
 
     def _refused(self, arbitration_id: int, stamp_s: float, error: str) -> None:
@@ -380,7 +393,8 @@ class FrameReceiver:
     def count_decode_error(self, kind: str) -> None:
         """Count a frame that could not be used, under ``kind`` (``LinkStats.decode_errors``);
         the live port also counts its own failures handling a frame here (``internal:...``)."""
-        self._decode_errors[kind] = self._decode_errors.get(kind, 0) + 1
+        with self._lock:
+            self._decode_errors[kind] = self._decode_errors.get(kind, 0) + 1
 
     def count_receive_error(self, text: str) -> None:
         """Count a failed receive of the bus itself (``LinkStats.receive_errors``)."""
@@ -404,9 +418,14 @@ class FrameReceiver:
         :param tx: the port's send counters; their last error wins over a receive error.
         """
         rx = self._rx
+        with self._lock:
+            feedback = dict(self._feedback)
+            status = dict(self._status)
+            decode_errors = dict(self._decode_errors)
+            arrivals = tuple(self._arrivals)
         return RxSnapshot(
-            feedback=dict(self._feedback),
-            status=dict(self._status),
+            feedback=feedback,
+            status=status,
             imu=self._imu,
             receiver_heartbeat_s=receiver_heartbeat_s,
             stats=LinkStats(
@@ -414,7 +433,7 @@ class FrameReceiver:
                 send_errors=tx.send_errors,
                 frames_received=rx.frames_received,
                 frames_ignored=rx.frames_ignored,
-                decode_errors=dict(self._decode_errors),
+                decode_errors=decode_errors,
                 counter_repeats=rx.counter_repeats,
                 counter_skips=rx.counter_skips,
                 error_frames=rx.error_frames,
@@ -429,5 +448,5 @@ class FrameReceiver:
                 rx_error_counter=rx.rx_error_counter,
                 last_error_frame=rx.last_error_frame,
             ),
-            arrivals=tuple(self._arrivals),
+            arrivals=arrivals,
         )

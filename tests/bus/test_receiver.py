@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
+import time
+from collections import deque
 from collections.abc import Iterator
+from typing import Any
 
 import can
 import pytest
@@ -366,3 +370,44 @@ def test_receiver_unwraps_each_board_on_its_own(robot_config: RobotConfig) -> No
         10,
         -3,
     )
+
+
+class _YieldingDeque(deque[Any]):
+    """A deque whose copy lets other threads run between items, as a collection running a
+    finalizer in the middle of ``tuple(deque)`` can."""
+
+    def __iter__(self) -> Iterator[Any]:
+        for item in super().__iter__():
+            time.sleep(0.0005)
+            yield item
+
+
+def test_snapshot_is_not_torn_by_frames_arriving_meanwhile(robot_config: RobotConfig) -> None:
+    """Found by tools/fuzz frames (bus harness) in CI: the control cycle's snapshot copied the
+    arrivals while the receive thread appended one, "deque mutated during iteration", a failed
+    cycle.  The copy and the receive thread's writes now exclude each other."""
+    rx = FrameReceiver(robot_config)
+    for k in range(40):
+        rx.receive(_feedback(2, 100 * k, k % 16), 1.0 + 0.01 * k)
+    rx._arrivals = _YieldingDeque(rx._arrivals, maxlen=ARRIVAL_WINDOW)
+    errors: list[BaseException] = []
+
+    def receive_more() -> None:
+        try:
+            for k in range(40, 80):
+                rx.receive(_feedback(2, 100 * k, k % 16), 1.0 + 0.01 * k)
+                time.sleep(0.0002)
+        except BaseException as exc:  # reported below, not lost with the thread
+            errors.append(exc)
+
+    other = threading.Thread(target=receive_more)
+    other.start()
+    try:
+        for _ in range(5):
+            snap = rx.snapshot(2.0, TxCounters())
+            seqs = [a.seq for a in snap.arrivals]
+            assert seqs == sorted(seqs)
+    finally:
+        other.join()
+    assert errors == []
+    assert len(rx.snapshot(2.0, TxCounters()).arrivals) == 80
