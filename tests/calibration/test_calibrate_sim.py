@@ -220,12 +220,6 @@ def test_the_simulator_ignores_the_hosts_lateral_scale(robot_config: RobotConfig
 def test_calibrate_fits_the_simulators_lateral_skid(
     host_config_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # sim.lateral_skid is the traction model's key (issue 15, item 1); until it is on this
-    # branch the simulator has no skid to fit.
-    from mecanum_drive.config import SimConfig
-
-    if "lateral_skid" not in {f.name for f in dataclasses.fields(SimConfig)}:
-        pytest.skip("the simulator has no sim.lateral_skid yet (the traction model adds it)")
     status = main(
         ["calibrate", "--config", str(host_config_path), "--sim-lateral-skid=0.12", *FAST]
     )
