@@ -9,8 +9,9 @@ the control loop with the odometry feed) on the CAN port
 (:class:`mecanum_drive.bus.can_port.CanDriveHardware` and its receive thread).  One simulated
 clock drives both sides: each control cycle the robot is stepped 1 ms at a time and its frames
 go on the bus stamped with their time, the port's thread takes them all (the bench waits for
-it), then the loop runs its cycle at that time and its commands reach the boards.  The same
-seed gives the same run, bit for bit.
+it before the clock moves on: the thread reads the clock for each frame), then the loop runs
+its cycle at that time and its commands reach the boards.  The same seed gives the same run (to
+1e-4 or better; docs/odometry.md says where it once was not bit for bit).
 
 The course (about 63 s: straight, strafes, rotations in place, diagonals, a figure-eight, a
 holonomic arc) is the twist handed to the loop, which limits it as in the daemon.  Cases, same
@@ -329,7 +330,8 @@ def run_case(
             for j in range(1, sub + 1):
                 t = round(((k - 1) * sub + j) * (period_s / sub), 9) if j < sub else t_cycle
                 clock.now_s = t
-                for frame in robot.step(t):
+                frames = robot.step(t)
+                for frame in frames:
                     sim_bus.send(
                         can.Message(
                             arbitration_id=frame.arbitration_id,
@@ -339,6 +341,10 @@ def run_case(
                         )
                     )
                     sent += 1
+                if frames:
+                    # The reader reads the clock for each frame (its receipt time, and the
+                    # bus stamp's mapping): the clock stays at ``t`` until it has them all.
+                    host_bus.wait_handled(sent)
                 now = robot.truth()
                 truth.add(t, now.pose, now.twist)
             clock.now_s = t_cycle

@@ -41,5 +41,9 @@ def test_bench_odometry_quick_run_writes_its_table_and_json(
     again = tmp_path / "again.json"
     assert bench_odometry.main(["--quick", "--case", "slip", "--json", str(again)]) == 0
     rerun = json.loads(again.read_text())["cases"][0]
-    assert rerun["ekf"] == slip["ekf"]  # seeded and lock-step: the same run, bit for bit
-    assert rerun["dead_reckoning"] == slip["dead_reckoning"]
+    # Seeded and lock-step: the same run.  Not bit for bit: one CI run (a full session) gave
+    # final errors 6e-5 apart (relative), which 40 standalone reruns under load, hash seeds and
+    # a slowed reader thread never reproduced (cause not found; docs/odometry.md).  Another
+    # seed moves the EKF's final error by 5 %.
+    assert rerun["ekf"] == pytest.approx(slip["ekf"], rel=1e-3)
+    assert rerun["dead_reckoning"] == pytest.approx(slip["dead_reckoning"], rel=1e-3)
