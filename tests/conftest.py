@@ -7,19 +7,27 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
 
 from mecanum_drive.config import RobotConfig, load_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO_ROOT / "config" / "robot.yaml"
 
-settings.register_profile("ci", max_examples=200, deadline=None, derandomize=True)
-settings.register_profile("dev", max_examples=100, deadline=None)
-settings.register_profile("thorough", max_examples=5000, deadline=None)
-settings.load_profile(
-    os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") == "true" else "dev")
-)
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Hypothesis's profiles, before any test module is imported; only where its plugin runs:
+    the HIL guest turns it off (``-p no:hypothesispytest``), since importing hypothesis costs
+    a minute there and no HIL test uses it."""
+    if not config.pluginmanager.has_plugin("hypothesispytest"):
+        return
+    from hypothesis import settings
+
+    settings.register_profile("ci", max_examples=200, deadline=None, derandomize=True)
+    settings.register_profile("dev", max_examples=100, deadline=None)
+    settings.register_profile("thorough", max_examples=5000, deadline=None)
+    settings.load_profile(
+        os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") == "true" else "dev")
+    )
 
 
 @pytest.fixture
