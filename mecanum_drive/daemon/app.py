@@ -456,7 +456,7 @@ class Daemon:
     def _wait_for_cycles(self) -> None:
         assert self.loop is not None
         deadline = time.monotonic() + LOOP_START_TIMEOUT_S
-        while self.loop.health().loop.cycles == 0:
+        while self.loop.cycles == 0:
             if time.monotonic() > deadline:
                 raise DriveError(f"the control loop ran no cycle within {LOOP_START_TIMEOUT_S:g} s")
             time.sleep(0.005)
@@ -481,7 +481,7 @@ class Daemon:
         now = time.monotonic()
         next_pet = now
         next_status = now + status_every_s
-        last_cycles = loop.health().loop.cycles
+        last_cycles = loop.cycles
         last_progress = now
         pet_cycles = -1
         waits = [SUPERVISE_PERIOD_S, status_every_s] + ([pet_every_s] if pet_every_s else [])
@@ -502,8 +502,9 @@ class Daemon:
                 self.sim.check()
             if not server.alive:
                 raise DriveError(f"the socket server thread died: {server.error!r}")
-            health = loop.health()
-            cycles = health.loop.cycles
+            # The count alone: a whole health snapshot 10 times a second cost the daemon
+            # about 1 % of a core on a host doing nothing else (a tenth of its idle load).
+            cycles = loop.cycles
             if cycles != last_cycles:
                 last_cycles, last_progress = cycles, now
             elif now - last_progress > LOOP_STALL_S:

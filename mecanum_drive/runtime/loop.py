@@ -144,6 +144,12 @@ class DriveLoop:
             if text not in self._warnings:
                 self._warnings = (*self._warnings, text)
 
+    @property
+    def cycles(self) -> int:
+        """Control cycles run so far (any thread): what a supervisor watching for a stalled
+        loop needs, without building a :meth:`health` snapshot (about 1 ms of CPU)."""
+        return self._cycles
+
     def health(self) -> HealthSnapshot:
         """The current health snapshot (any thread)."""
         now = self._clock()
