@@ -48,6 +48,8 @@ DEFAULT_CHANNEL = "vcan0"
 TERMINATE_GRACE_S = 10.0
 #: Lines of a child's stderr shown in a failed test's report.
 STDERR_TAIL_LINES = 200
+#: Starts the one-line summary of each failure (tools/hil repeats these lines at its end).
+FAILURE_MARK = "HIL-FAILED"
 
 _ARPHRD_CAN = 280  # /sys/class/net/<if>/type of a CAN interface (linux/if_arp.h)
 _IFF_UP = 0x1  # /sys/class/net/<if>/flags bit (linux/if.h)
@@ -267,3 +269,14 @@ def _show_now(config: pytest.Config, report: pytest.TestReport) -> None:
     for title, text in report.sections:
         terminal.write_sep("-", title)
         terminal.write_line(text)
+    # Last, one line that tools/hil repeats at the very end of its output (where a CI log's
+    # tail shows it): the children's stderr above can be hundreds of lines.
+    terminal.write_line(f"{FAILURE_MARK} {report.nodeid} ({report.when}): {_reason(report)}")
+
+
+def _reason(report: pytest.TestReport) -> str:
+    """The failure's own message in one line: pytest's ``E`` lines, else its last line."""
+    lines = report.longreprtext.splitlines()
+    message = [line[1:].strip() for line in lines if line.startswith("E ")]
+    text = " / ".join(message) if message else (lines[-1] if lines else "(no message)")
+    return text if len(text) <= 600 else text[:600] + "..."
