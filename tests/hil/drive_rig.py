@@ -350,9 +350,10 @@ MIN_SIM_RATE = 0.4
 _PROGRESS = re.compile(r"t=(?P<t>[0-9.]+) s: (?P<sent>[0-9]+) frames sent")
 #: Wall-clock budget of the whole module from the children's start, s: past it every wait
 #: fails at once, so a guest too slow to keep up (the simulator falls behind when the host is
-#: loaded) gives a report well before the VM's own limit (MECANUM_HIL_GUEST_TIMEOUT_S, 900 s)
-#: kills the run without one.
-MODULE_BUDGET_S = 600.0
+#: loaded) gives a report well before the VM's own limit (MECANUM_HIL_GUEST_TIMEOUT_S, 2400 s)
+#: kills the run without one.  A module takes about 250 s on an idle development machine, and
+#: CI's machine runs the guest about twice as slowly (2026-12-17).
+MODULE_BUDGET_S = 900.0
 
 
 @dataclass
