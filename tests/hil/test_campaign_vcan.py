@@ -49,7 +49,7 @@ GUEST_TIMEOUT_SCALE = 10.0
 #: The simulator's tick and truth rate in the guest (docs/hil.md: 1 kHz does not keep real time).
 #: Each truth line costs the simulator about 1 ms of a host's CPU, 10-20 ms in the guest: 50 Hz
 #: took most of a guest CPU.  The rows' times (0.1 s steps at 10 Hz) are not asserted here.
-SIM_TICK_HZ = 20.0
+SIM_TICK_HZ = 100.0
 TRUTH_RATE_HZ = 10.0
 #: A problem of the row's time alone (``tools/campaign``'s check: "... after X s > bound Y s").
 TIME_ONLY = re.compile(r"after [0-9.]+ s > bound [0-9.]+ s$")

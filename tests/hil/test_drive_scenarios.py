@@ -64,10 +64,8 @@ SILENCE_S = 12.0
 #: The scenario file's fault: a one-off latch, 1 s after the simulation starts (before the daemon
 #: is ready: it imports for tens of seconds).
 STARTUP_FAULT = StartupScenario("front_left", "over_temperature", 1.0)
-#: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).  The
-#: boards' frames do not wait for a tick (the runner wakes at each one's due time), so a slow
-#: tick only saves wake-ups: on a host the idle simulator's CPU fell by a third from 100 Hz.
-SIM_TICK_HZ = 20
+#: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).
+SIM_TICK_HZ = 100
 #: SIGTERM, then SIGKILL after this long, for the rig's children at its teardown, s.
 CHILD_STOP_GRACE_S = 10.0
 #: The monitor's listening time, s.
