@@ -347,6 +347,9 @@ ODOM_REST_RADPS = 0.005
 CONTROL_TIMEOUT_S = 10.0
 #: The simulator must send at least this share of its boards' nominal frame rate.
 MIN_SIM_RATE = 0.4
+#: Seconds between two health requests of a wait for a drive state: each is a health snapshot
+#: (about 1 ms of a host's CPU, 10-30 ms in the guest, on the daemon's thread).
+HEALTH_POLL_S = 0.25
 _PROGRESS = re.compile(r"t=(?P<t>[0-9.]+) s: (?P<sent>[0-9]+) frames sent")
 #: Wall-clock budget of the whole module from the children's start, s: past it every wait
 #: fails at once, so a guest too slow to keep up (the simulator falls behind when the host is
@@ -536,7 +539,7 @@ class Rig:
             what=f"drive state {' or '.join(states)}",
             alive=self.check_alive,
             detail=lambda: f"last state {last.get('state')}: {last.get('reason')}",
-            poll_s=0.1,
+            poll_s=HEALTH_POLL_S,
         )
         return result
 

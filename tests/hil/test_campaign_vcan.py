@@ -51,6 +51,10 @@ GUEST_TIMEOUT_SCALE = 10.0
 #: took most of a guest CPU.  The rows' times (0.1 s steps at 10 Hz) are not asserted here.
 SIM_TICK_HZ = 100.0
 TRUTH_RATE_HZ = 10.0
+#: The campaign polls the daemon's state every 10-20 ms, each time a new connection and a health
+#: snapshot: in the guest that took a whole CPU (the daemon's), and everything else waited.  Ten
+#: times slower polls measure the rows' times (not asserted here) to 0.1-0.2 s.
+POLL_SCALE = 10.0
 #: A problem of the row's time alone (``tools/campaign``'s check: "... after X s > bound Y s").
 TIME_ONLY = re.compile(r"after [0-9.]+ s > bound [0-9.]+ s$")
 
@@ -71,6 +75,7 @@ def rows(vcan_channel: str, tmp_path_factory: pytest.TempPathFactory) -> dict[st
         seed=CAMPAIGN.seed,
         startup_timeout_s=300.0,
         python=PYTHON,
+        poll_scale=POLL_SCALE,
     )
     campaign = tool.Campaign(CAMPAIGN.name, CAMPAIGN.seed, CAMPAIGN.drive, tuple(HIL_SCENARIOS))
     try:
