@@ -293,7 +293,12 @@ class SimRunner:
                     robot.receive(arrival, msg.arbitration_id, bytes(msg.data))
                     due_s = robot.next_event_s()
                     wake = min(wake, due_s)
-                if due_s <= arrival:
+                # Behind the bus (this frame waited longer than max_backlog_s), keep reading
+                # up to the late-read limit: such a thread always finds an event due, and
+                # stopping at each one took one frame per turn of this loop, which a loaded
+                # machine's bus outran (in the HIL VM the socket overflowed and the boards lost
+                # most commands).
+                if due_s <= arrival and now - arrival <= self._max_backlog_s:
                     break
             with self._lock:  # (the clock is read under the lock: truth() advances the robot too)
                 now = monotonic()

@@ -5,6 +5,7 @@ Every wait is bounded; frames are hand-written (tests/sim/test_sim_frames.py).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 import uuid
@@ -394,3 +395,36 @@ def test_runner_sends_on_time_while_host_frames_keep_arriving(robot_config: Robo
     # Each frame leaves within a few ms of its slot: no burst of frames held back.
     assert gaps[-1] < 2.0 * period_s, gaps[-5:]
     assert gaps[len(gaps) // 10] > 0.5 * period_s, gaps[:5]
+
+
+def test_runner_that_stays_late_still_drains_the_bus(
+    robot_config: RobotConfig, channel: str, host: can.BusABC, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A runner that cannot keep up (each turn of its loop takes 15 ms against a 1 ms tick, as
+    # in an emulated HIL guest) must still take what the bus holds, up to its late-read limit
+    # per turn.  Before the fix a frame that found a board's event due ended the reads, and a
+    # late runner always finds one due: it took one frame per turn, its socket overflowed, and
+    # the boards lost most commands (in the VM the sim read 12 % of them; the strafe did not
+    # move and a board's command watchdog fired).
+    step = SimulatedRobot.step
+
+    def slow_step(self: SimulatedRobot, now_s: float, *, coalesce: bool = False) -> list[Frame]:
+        time.sleep(0.015)
+        return step(self, now_s, coalesce=coalesce)
+
+    monkeypatch.setattr(SimulatedRobot, "step", slow_step)
+    # Feedback every 2 ms per board: some board's event falls between almost any two frames.
+    cfg = robot_config.replace(
+        firmware=dataclasses.replace(robot_config.firmware, feedback_period_s=0.002)
+    )
+    node = cfg.wheels[Wheel.FRONT_LEFT].node_id
+    sent = 300
+    with SimRunner.open(SimulatedRobot(cfg), interface="virtual", channel=channel) as sim:
+        for i in range(sent):
+            send(host, wheel_command(node, 0.0, i % 16))
+            time.sleep(0.001)
+        # 300 frames in about 0.3 s: a runner taking one frame per 15 ms turn needs 4.5 s.
+        wait_for(lambda: sim.stats.frames_received >= sent, 1.0)
+        received = sim.stats.frames_received
+        assert sim.stats.overruns > 0  # it really was late
+    assert received >= sent, f"{received} of {sent} frames taken"
