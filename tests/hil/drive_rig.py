@@ -49,8 +49,11 @@ WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 #: tuned for a real robot computer and would trip on scheduling stalls alone, here:
 GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # The lowest rate the schema allows (default 100 Hz): a control cycle (limiter, IK, EKF)
-    # costs about 4 ms in the guest, 0.4 ms on the host.
-    "control": {"loop_hz": 50.0, "cmd_timeout_s": 1.0},
+    # costs 4-15 ms in the guest, 0.4 ms on the host, and each cycle's four WheelCommands cost
+    # the Python simulator about 0.25 ms each on a host: at 50 Hz (200 frames/s) the guest's
+    # simulator took only 15-30 % of them (2026-12-17: strafes that did not move, boards'
+    # command watchdogs firing), and the daemon needed a whole guest CPU.
+    "control": {"loop_hz": 20.0, "cmd_timeout_s": 1.0},
     # The simulator is the bottleneck: under emulation it needs most of one CPU to keep real
     # time, and falls seconds behind when the host has other work.  Feedback at 20 Hz and
     # status at 5 Hz (default 100 Hz, 10 Hz) save it the most work (and the emulated kernel
