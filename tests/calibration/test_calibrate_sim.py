@@ -109,7 +109,13 @@ def test_calibrate_on_the_simulator_fits_the_true_geometry(
     patch = yaml.safe_load(report.split("# config patch")[1].split("\n", 1)[1])
     assert set(patch) == {"geometry", "wheels"}
     assert set(patch["geometry"]) == {"half_wheelbase_m", "half_track_m"}
-    assert set(patch["wheels"]) == {"front_left", "rear_right"}
+    # The two wrong wheels are in the patch.  A right one may be too: the patch writes every
+    # scale that differs from the config's at its 4 decimals, and a true 1.0 fitted at 0.9999
+    # (inside the 2e-3 above) is one; under load the wheel-speed noise made rear_left 0.9999
+    # and front_right 1.0001 (CI, 2026-12-17).  Such an entry must be within that tolerance.
+    assert {"front_left", "rear_right"} <= set(patch["wheels"])
+    for wheel in set(patch["wheels"]) - {"front_left", "rear_right"}:
+        assert patch["wheels"][wheel]["radius_scale"] == pytest.approx(1.0, abs=2e-3)
     # --write kept the input's comments and every other key.
     written = out.read_text(encoding="utf-8")
     source = host_config_path.read_text(encoding="utf-8")
