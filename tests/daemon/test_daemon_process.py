@@ -203,6 +203,10 @@ def test_daemon_drives_estops_clears_and_rearms(daemon: Daemon) -> None:
             if abs(_odometry_x(c) - 1.0) < 0.05:
                 break
         assert abs(_odometry_x(c) - 1.0) < 0.05
+        # The reset emptied the filter's history: a pose older than the reset is refused
+        # (too_old, "just reset").  The first estimate after the reset can be younger than
+        # 50 ms (a CI run refused the pose below so), so let the history grow past that first.
+        time.sleep(0.2)
         # An absolute pose where the robot stands, 50 ms old: fused at its time.  One 5 s old
         # is beyond odometry.pose_history_s: refused with its reason.
         cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4]
