@@ -130,6 +130,7 @@ odometry:
   pose_history_s: 1.0             # an absolute pose this old is still fused at its time
   pose_gate_chi2: 16.27           # absolute pose innovation (3 dof, 99.9 %): reject above
   unused_axis_variance: 1.0e+6    # published variance of z, roll, pitch (never 1e308)
+  max_update_hz: 250.0            # wheel measurements fused per second at most (10..1000; docs/odometry.md)
 
 # The keyboard jog tool (mecanum-drive jog, docs/jog.md).  Speeds are also capped by limits.*.
 jog:

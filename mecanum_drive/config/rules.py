@@ -18,6 +18,7 @@ from mecanum_drive.config.sections import (
     HealthConfig,
     JogConfig,
     LinearAxisLimits,
+    OdometryConfig,
     RobotConfig,
     StatusSupervisionConfig,
     StreamSupervisionConfig,
@@ -148,6 +149,18 @@ def _jerk_needs_acceleration(
             jerk_key,
             f"got {jerk:g} with {acceleration_key} off; expected an acceleration limit "
             "whenever jerk is limited",
+        )
+
+
+@RULES.on(OdometryConfig)
+def _odometry_rate(max_update_hz: float, max_sample_interval_s: float) -> Iterator[ConfigIssue]:
+    # The feed hands the filter only the latest sample of each wheel at each update: a wheel
+    # interval longer than max_sample_interval_s would re-synchronise it and lose its motion.
+    if 1.0 / max_update_hz >= max_sample_interval_s:
+        yield _conflict(
+            "max_update_hz",
+            f"got {max_update_hz:g}, expected more than 1 / max_sample_interval_s "
+            f"({1.0 / max_sample_interval_s:g} Hz)",
         )
 
 

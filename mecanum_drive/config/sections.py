@@ -304,6 +304,9 @@ class OdometryConfig:
     pose_gate_chi2: float = bounded(16.27, gt=0.0)
     #: Variance published for the axes a planar robot does not estimate (z, roll, pitch...).
     unused_axis_variance: float = bounded(1e6, gt=0.0, le=1e12)
+    #: Most wheel measurements fused per second: the feedback of several cycles is fused at
+    #: once (the encoder deltas merge exactly), so the filter costs this rate, not the loop's.
+    max_update_hz: float = bounded(250.0, ge=10.0, le=1000.0)
 
 
 @dataclass(frozen=True, slots=True)

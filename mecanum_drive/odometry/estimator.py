@@ -468,6 +468,11 @@ class Odometry:
         return self._mem.imu_override
 
     @property
+    def config(self) -> OdometryConfig:
+        """The ``odometry`` section the filter was built with."""
+        return self._cfg
+
+    @property
     def kinematics(self) -> MecanumKinematics:
         """The wheel model the filter uses."""
         return self._kin
