@@ -40,6 +40,15 @@ Measured per loop:
   naive: its loop and reader threads; raw: its one thread).
 * the bus's worst-case load at that configuration (``firmware_proto.busload``).
 
+With ``--baseline-rev [REV]`` a fourth row, **before**, measures ours as it was at ``REV``
+(without a value: ``git merge-base HEAD main``, the code this branch started from) in the same
+run: ``REV`` is checked out into a temporary ``git worktree``, and a child interpreter with that
+tree first on ``sys.path`` runs this script's ``run_ours`` (``--ours-child``) against the same
+boards' process, with the same configuration and duration, right before ours; the table and the
+JSON give ours / before for CPU per cycle and missed cycles per rate.  ``--repeats N`` runs
+before and ours N times each, alternating, so a slow phase of the machine does not fall on one
+of them only.
+
 Compare ratios within one run only: the machine is shared and noisy.
 
 Usage::
@@ -47,11 +56,13 @@ Usage::
     python tools/bench_loop.py                               # 100, 500, 1000 Hz, 1 ms feedback
     python tools/bench_loop.py --rates 50,100,250,500,1000 --feedback-ms 10,1 --duration 10
     python tools/bench_loop.py --interface socketcan --channel vcan0   # with the raw socket
+    python tools/bench_loop.py --rates 100,1000 --baseline-rev --repeats 2  # before vs ours
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -62,6 +73,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -69,7 +81,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+# The tree whose mecanum_drive is measured: this one, or a baseline's (``--ours-child``).
+sys.path.insert(0, os.environ.get("BENCH_LOOP_TREE") or str(Path(__file__).resolve().parent.parent))
 
 from firmware_proto.busload import worst_case_bus_load
 from firmware_proto.crc import frame_crc
@@ -260,10 +273,16 @@ def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
     loop = drive.loop
     try:
         drive.start()
-        loop.request(Request.ARM)
-        deadline = time.monotonic() + 3.0
+        # The boards latch COMMAND_TIMEOUT once a previous measurement's drive stopped sending
+        # (before, a repeat): cleared first, as an operator would, then armed.
+        deadline = time.monotonic() + 6.0
         while loop.state is not DriveState.ACTIVE and time.monotonic() < deadline:
-            time.sleep(0.01)
+            loop.request(Request.CLEAR_FAULTS)
+            time.sleep(0.3)  # until the boards' next WheelStatus shows it cleared
+            loop.request(Request.ARM)
+            tried = time.monotonic() + 1.0
+            while loop.state is not DriveState.ACTIVE and time.monotonic() < tried:
+                time.sleep(0.01)
         if loop.state is not DriveState.ACTIVE:
             return {"error": f"drive did not arm: {loop.health().reason}"}
         threads = (loop._thread, hw._thread)  # the benchmark needs the threads' CPU clocks
@@ -411,6 +430,83 @@ def run_raw(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
     return out
 
 
+def resolve_rev(rev: str) -> str:
+    """The commit of ``rev`` (``merge-base``: of HEAD and main)."""
+    if rev == "merge-base":
+        cmd = ["git", "merge-base", "HEAD", "main"]
+    else:
+        cmd = ["git", "rev-parse", "--verify", f"{rev}^{{commit}}"]
+    done = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"--baseline-rev {rev}: {done.stderr.strip()}")
+    return done.stdout.strip()
+
+
+@contextlib.contextmanager
+def baseline_tree(commit: str, folder: Path) -> Iterator[Path]:
+    """``commit`` checked out in a temporary ``git worktree`` (removed afterwards)."""
+    path = folder / f"baseline-{commit[:12]}"
+    subprocess.run(
+        ["git", "worktree", "add", "--detach", "--quiet", str(path), commit],
+        cwd=REPO_ROOT,
+        check=True,
+    )
+    try:
+        yield path
+    finally:
+        subprocess.run(
+            ["git", "worktree", "remove", "--force", str(path)], cwd=REPO_ROOT, check=False
+        )
+
+
+def run_before(tree: Path, child_args: list[str], duration_s: float) -> dict[str, Any]:
+    """``run_ours`` of the baseline ``tree``, in a child interpreter with it first on the path."""
+    env = dict(os.environ, BENCH_LOOP_TREE=str(tree))
+    done = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--ours-child", *child_args],
+        env=env,
+        cwd=tree,
+        capture_output=True,
+        text=True,
+        timeout=duration_s + 120.0,
+        check=False,
+    )
+    lines = done.stdout.strip().splitlines()
+    if done.returncode != 0 or not lines:
+        return {"error": f"baseline child failed ({done.returncode}): {done.stderr[-400:]}"}
+    result: dict[str, Any] = json.loads(lines[-1])
+    return result
+
+
+def child_main(args: argparse.Namespace, cfg: RobotConfig) -> int:
+    """``--ours-child``: one ``run_ours`` measurement, as JSON on stdout's last line."""
+    import mecanum_drive
+
+    out = run_ours(cfg, args.duration)
+    out["tree"] = str(Path(mecanum_drive.__file__).resolve().parent.parent)
+    print(json.dumps(out))
+    return 0
+
+
+def mean_of(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The repeats of one loop: each figure's mean (the repeats are in the JSON as well)."""
+    good = [r for r in results if "error" not in r]
+    if not good:
+        return results[0]
+    out: dict[str, Any] = {}
+    for key, value in good[0].items():
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            out[key] = float(np.mean([r[key] for r in good]))
+        else:
+            out[key] = value
+    # A repeat that left ACTIVE (or failed) shows in the row, not only in the JSON.
+    bad = [r.get("state") or "error" for r in results if r.get("state") != "ACTIVE"]
+    if bad:
+        out["state"] = bad[0]
+    out["repeats"] = results
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="seconds per measurement")
@@ -443,6 +539,18 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the config's feedback supervision (a stream late after 1.5 periods plus 2 "
         "misses) instead of the benchmark's 50 ms",
     )
+    parser.add_argument(
+        "--baseline-rev",
+        nargs="?",
+        const="merge-base",
+        default=None,
+        metavar="REV",
+        help="also measure ours at REV, same run (no value: git merge-base HEAD main)",
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="before and ours this many times, alternating"
+    )
+    parser.add_argument("--ours-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--json", type=Path, default=Path("out/bench_loop.json"))
     args = parser.parse_args(argv)
     interface = args.interface or ("udp_multicast" if args.boards == "process" else "virtual")
@@ -457,6 +565,18 @@ def main(argv: list[str] | None = None) -> int:
     channel = args.channel or default_channel
     base = load_config()
     priority = args.realtime_priority or base.control.realtime_priority
+    if args.ours_child:
+        cfg = bench_config(
+            base,
+            float(args.rates),
+            float(args.feedback_ms) / 1000.0,
+            interface,
+            channel,
+            priority,
+            strict_supervision=args.strict_supervision,
+        )
+        return child_main(args, cfg)
+    baseline: str | None = resolve_rev(args.baseline_rev) if args.baseline_rev else None
     results: dict[str, Any] = {
         "interface": interface,
         "channel": channel,
@@ -465,15 +585,40 @@ def main(argv: list[str] | None = None) -> int:
         "switch_interval_s": SWITCH_INTERVAL_S,
         "realtime_priority": priority,
         "strict_supervision": args.strict_supervision,
+        "baseline_rev": baseline,
+        "head_rev": resolve_rev("HEAD"),
+        "repeats": args.repeats,
         "runs": [],
     }
-    # Ours first: it arms the boards and disarms them when it stops; the naive loops' HOLD
-    # frames after it change nothing on a disarmed board (before it, their counter sequence
-    # would meet ours on the same ids).
-    loops = ("ours", "naive", "raw") if interface == "socketcan" else ("ours", "naive")
-    runners = {"ours": run_ours, "naive": run_naive, "raw": run_raw}
+    # Ours (and before) first: each arms the boards and disarms them when it stops; the naive
+    # loops' HOLD frames after them change nothing on a disarmed board (before them, their
+    # counter sequence would meet ours on the same ids).
     rows: list[tuple[float, float, float, str, dict[str, Any]]] = []
     folder = Path(tempfile.mkdtemp(prefix="bench-loop-"))
+    with contextlib.ExitStack() as stack:
+        tree = stack.enter_context(baseline_tree(baseline, folder)) if baseline else None
+        measure(args, base, interface, channel, priority, tree, results, rows, folder)
+    print_table(args, interface, channel, baseline, results, rows)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.json}")
+    return 0
+
+
+def measure(
+    args: argparse.Namespace,
+    base: RobotConfig,
+    interface: str,
+    channel: str,
+    priority: int | None,
+    tree: Path | None,
+    results: dict[str, Any],
+    rows: list[tuple[float, float, float, str, dict[str, Any]]],
+    folder: Path,
+) -> None:
+    """Every rate and feedback period: the boards' process, then each loop on it."""
+    loops = ("ours", "naive", "raw") if interface == "socketcan" else ("ours", "naive")
+    runners = {"ours": run_ours, "naive": run_naive, "raw": run_raw}
     for feedback_ms in (float(f) for f in args.feedback_ms.split(",")):
         for hz in (float(r) for r in args.rates.split(",")):
             cfg = bench_config(
@@ -495,13 +640,52 @@ def main(argv: list[str] | None = None) -> int:
                     "feedback_ms": feedback_ms,
                     "bus_load_percent": load.percent,
                 }
-                for name in loops:
+                child_args = [
+                    *("--rates", f"{hz:g}", "--feedback-ms", f"{feedback_ms:g}"),
+                    *("--duration", f"{args.duration:g}", "--interface", interface),
+                    *("--channel", channel, "--realtime-priority", str(priority or 0)),
+                    *(("--strict-supervision",) if args.strict_supervision else ()),
+                ]
+                before: list[dict[str, Any]] = []
+                ours: list[dict[str, Any]] = []
+                for _ in range(args.repeats):
+                    if tree is not None:
+                        before.append(run_before(tree, child_args, args.duration))
+                    ours.append(run_ours(cfg, args.duration))
+                if tree is not None:
+                    run["before"] = mean_of(before)
+                    rows.append((hz, feedback_ms, load.percent, "before", run["before"]))
+                run["ours"] = mean_of(ours)
+                rows.append((hz, feedback_ms, load.percent, "ours", run["ours"]))
+                if tree is not None:
+                    run["ours_over_before"] = ratios(run["ours"], run["before"])
+                for name in loops[1:]:
                     run[name] = runners[name](cfg, args.duration)
                     rows.append((hz, feedback_ms, load.percent, name, run[name]))
             finally:
                 boards.stop()
             results["runs"].append(run)
             print(f"... {hz:g} Hz, feedback {feedback_ms:g} ms done", file=sys.stderr)
+
+
+def ratios(ours: dict[str, Any], before: dict[str, Any]) -> dict[str, float]:
+    """Ours / before for CPU per cycle, missed cycles and lateness p99 (nan where undefined)."""
+    out: dict[str, float] = {}
+    for key in ("cpu_per_cycle_us", "missed_per_10k", "lateness_p99_us"):
+        a, b = ours.get(key), before.get(key)
+        out[key] = a / b if isinstance(a, float) and isinstance(b, float) and b > 0 else math.nan
+    return out
+
+
+def print_table(
+    args: argparse.Namespace,
+    interface: str,
+    channel: str,
+    baseline: str | None,
+    results: dict[str, Any],
+    rows: list[tuple[float, float, float, str, dict[str, Any]]],
+) -> None:
+    """The table of every loop's figures, then ours / before per rate."""
     header = (
         f"{'Hz':>5} {'fb ms':>5} {'bus %':>5} {'loop':<6} {'rate Hz':>8} {'late p50':>9} "
         f"{'p99':>8} {'p99.9':>8} {'max':>9} {'miss/10k':>9} {'CPU/cyc':>8}"
@@ -514,22 +698,32 @@ def main(argv: list[str] | None = None) -> int:
             continue
         if r.get("state", "ACTIVE") != "ACTIVE":
             print(f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} left ACTIVE: {r['state']}")
-        check = f"  (loop's counter {r['missed_loop_counter']})" if name == "ours" else ""
+        check = (
+            f"  (loop's counter {r['missed_loop_counter']:g})" if name in ("ours", "before") else ""
+        )
         print(
             f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} {r['achieved_hz']:8.1f} "
             f"{r['lateness_p50_us']:8.0f}u {r['lateness_p99_us']:7.0f}u "
             f"{r['lateness_p999_us']:7.0f}u {r['lateness_max_us']:8.0f}u "
             f"{r['missed_per_10k']:9.1f} {r['cpu_per_cycle_us']:7.0f}u{check}"
         )
+    if baseline is not None:
+        print(
+            f"ours / before ({results['head_rev'][:12]} / {baseline[:12]}, mean of {args.repeats}):"
+        )
+        for run in results["runs"]:
+            q = run.get("ours_over_before", {})
+            print(
+                f"  {run['loop_hz']:5.0f} Hz, fb {run['feedback_ms']:g} ms: "
+                f"CPU/cycle {q.get('cpu_per_cycle_us', math.nan):.2f}, "
+                f"missed {q.get('missed_per_10k', math.nan):.2f}, "
+                f"lateness p99 {q.get('lateness_p99_us', math.nan):.2f}"
+            )
     print(
         f"(boards: {args.boards}, bus: {interface} {channel}; lateness against each loop's own "
         "requested deadlines; CPU per cycle: all the loop's threads; bus: worst-case load at "
         "1 Mbit/s)"
     )
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote {args.json}")
-    return 0
 
 
 if __name__ == "__main__":
