@@ -9,8 +9,9 @@ between (docs/odometry.md, "Update rate").  Each new IMU yaw rate is fused as it
 
 Other threads read the latest immutable
 :class:`~mecanum_drive.odometry.estimator.OdometrySnapshot`, built when a reader asks for it and
-kept until the filter changes, and ask for a reset, which the loop thread applies at its next
-update.  An absolute pose (:meth:`OdometryFeed.add_pose`) is fused by the calling thread, under
+kept until the filter changes (a reader never waits for a pose's replay: it gets the snapshot
+built before it), and ask for a reset, which the loop thread applies at its next
+cycle.  An absolute pose (:meth:`OdometryFeed.add_pose`) is fused by the calling thread, under
 the filter's lock, so its caller gets the outcome at once.  The loop thread never waits for
 that lock: while a reader or a pose holds it (a pose's replay of the history takes about a
 millisecond per 0.1 s of it), the cycle leaves the filter alone and the next one catches up
@@ -64,7 +65,10 @@ class OdometryFeed:
         # Held by whoever calls into the filter or reads it: the loop thread, a thread adding a
         # pose, a reader building the snapshot.
         self._filter_lock = threading.Lock()
-        self._snapshot: OdometrySnapshot | None = None  # None: to be built for the next reader
+        # The latest snapshot built, and whether the filter changed since (both written under
+        # the filter lock; a reader that finds the lock busy takes the reference as it is).
+        self._snapshot: OdometrySnapshot | None = None
+        self._stale = True
         self._pending_reset: Pose2D | None = None
         self._last_stamp: dict[Wheel, float] = {}
         self._last_imu_s = -1.0
@@ -108,7 +112,7 @@ class OdometryFeed:
             if imu.valid:
                 changed |= self._odom.update_yaw_rate(imu.stamp_s, imu.yaw_rate_radps)
         if changed:
-            self._snapshot = None
+            self._stale = True
 
     def _wheels(self, now_s: float, snap: RxSnapshot) -> bool:
         """Hand the filter each wheel's latest new sample; True when the estimate changed."""
@@ -138,13 +142,27 @@ class OdometryFeed:
         return True
 
     def snapshot(self) -> OdometrySnapshot:
-        """The latest estimate (any thread): built at the first request after a change."""
-        with self._filter_lock:
+        """The latest estimate (any thread, the loop's observers too): built at the first
+        request after a change.
+
+        Never waits for a pose's replay: while the filter is busy (a pose, another reader
+        building) this returns the snapshot built before (what a reader got before the pose
+        either way).
+        """
+        if not self._filter_lock.acquire(blocking=False):
             snap = self._snapshot
-            if snap is None:
+            if snap is not None:
+                return snap
+            self._filter_lock.acquire()  # nothing built yet: wait for the first
+        try:
+            snap = self._snapshot
+            if snap is None or self._stale:
                 snap = self._snapshot = self._odom.snapshot()
+                self._stale = False
                 self.snapshot_builds += 1
             return snap
+        finally:
+            self._filter_lock.release()
 
     def outcomes(self) -> dict[UpdateOutcome, int]:
         """How many wheel measurements were fused, down-weighted, rejected ... so far (any
@@ -168,7 +186,7 @@ class OdometryFeed:
         with self._filter_lock:
             outcome = self._odom.add_pose(stamp_s, pose, covariance)
             # A refusal is counted too: the next reader gets a new snapshot either way.
-            self._snapshot = None
+            self._stale = True
         return outcome
 
 

@@ -146,9 +146,13 @@ def test_feed_never_waits_for_the_filter_lock(robot_config: RobotConfig) -> None
     feed = OdometryFeed(odom)
     wheels = FakeWheels(cfg, odom)
     feed(0.0, NO_RESULT, _rx(wheels, 0.0))
+    primed = feed.snapshot()
     wheels.step((0.3, 0.0, 0.0), 0.01, (0.0, 0.0, 0.0, 0.0))
     with feed._filter_lock:
         feed(0.01, NO_RESULT, _rx(wheels, 0.01))
+        # A reader (the recorder is one, on the loop thread) does not wait either: it gets the
+        # snapshot built before.
+        assert feed.snapshot() is primed
     assert feed.busy_cycles == 1
     assert feed.updates == 1
     feed(0.011, NO_RESULT, _rx(wheels, 0.011))
