@@ -36,8 +36,8 @@ Measured per loop:
   the skips of the rule above; for ours the loop's own ``missed_cycles`` counter over the same
   window is printed next to it and must agree); naive: cycles a fixed schedule at the nominal
   rate would have run in the window, less those it ran.
-* **CPU per cycle** of all the loop's threads (ours: the control thread and the receive thread;
-  naive: its loop and reader threads; raw: its one thread).
+* **CPU per cycle** of all the loop's threads (ours: the control thread and the receive thread,
+  each also on its own; naive: its loop and reader threads; raw: its one thread).
 * the bus's worst-case load at that configuration (``firmware_proto.busload``).
 
 With ``--baseline-rev [REV]`` a fourth row, **before**, measures ours as it was at ``REV``
@@ -289,7 +289,8 @@ def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
         time.sleep(0.5)  # past the arming transient
         health0 = loop.health()
         n0 = len(starts)
-        cpu0 = sum(thread_cpu_s(t) for t in threads)
+        cpu0_each = [thread_cpu_s(t) for t in threads]
+        cpu0 = sum(cpu0_each)
         end = time.monotonic() + duration_s
         k = 0
         while time.monotonic() < end:
@@ -298,7 +299,8 @@ def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
                 Twist(0.3 * math.sin(k / 20), 0.2 * math.cos(k / 30), 0.5 * math.sin(k / 40))
             )
             time.sleep(0.05)  # a client at 20 Hz, as the jog tool and the ROS 2 node send
-        cpu1 = sum(thread_cpu_s(t) for t in threads)
+        cpu1_each = [thread_cpu_s(t) for t in threads]
+        cpu1 = sum(cpu1_each)
         n1 = len(starts)
         health = loop.health()
     finally:
@@ -312,6 +314,11 @@ def run_ours(cfg: RobotConfig, duration_s: float) -> dict[str, Any]:
     missed = int(np.sum(np.where(lateness > period, np.floor(lateness / period), 0.0)))
     out = stats(lateness, times.size, missed, cpu1 - cpu0)
     out["achieved_hz"] = (times.size - 1) / (times[-1] - times[0])
+    # The split: the control thread (cycle, odometry) and the receive thread.
+    for key, c0, c1 in zip(
+        ("cpu_loop_thread_us", "cpu_receive_thread_us"), cpu0_each, cpu1_each, strict=True
+    ):
+        out[key] = (c1 - c0) / max(times.size, 1) * 1e6
     out["missed_loop_counter"] = health.loop.missed_cycles - health0.loop.missed_cycles
     out["frames_received"] = health.link.frames_received - health0.link.frames_received
     out["state"] = health.state.value
@@ -669,9 +676,10 @@ def measure(
 
 
 def ratios(ours: dict[str, Any], before: dict[str, Any]) -> dict[str, float]:
-    """Ours / before for CPU per cycle, missed cycles and lateness p99 (nan where undefined)."""
+    """Ours / before for CPU per cycle (all threads, the loop thread), missed cycles and
+    lateness p99 (nan where undefined)."""
     out: dict[str, float] = {}
-    for key in ("cpu_per_cycle_us", "missed_per_10k", "lateness_p99_us"):
+    for key in ("cpu_per_cycle_us", "cpu_loop_thread_us", "missed_per_10k", "lateness_p99_us"):
         a, b = ours.get(key), before.get(key)
         out[key] = a / b if isinstance(a, float) and isinstance(b, float) and b > 0 else math.nan
     return out
@@ -699,7 +707,10 @@ def print_table(
         if r.get("state", "ACTIVE") != "ACTIVE":
             print(f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} left ACTIVE: {r['state']}")
         check = (
-            f"  (loop's counter {r['missed_loop_counter']:g})" if name in ("ours", "before") else ""
+            f"  (loop's counter {r['missed_loop_counter']:g}; loop thread "
+            f"{r['cpu_loop_thread_us']:.0f}u, receive thread {r['cpu_receive_thread_us']:.0f}u)"
+            if name in ("ours", "before")
+            else ""
         )
         print(
             f"{hz:5.0f} {fb:5g} {busp:5.1f} {name:<6} {r['achieved_hz']:8.1f} "
@@ -715,7 +726,8 @@ def print_table(
             q = run.get("ours_over_before", {})
             print(
                 f"  {run['loop_hz']:5.0f} Hz, fb {run['feedback_ms']:g} ms: "
-                f"CPU/cycle {q.get('cpu_per_cycle_us', math.nan):.2f}, "
+                f"CPU/cycle {q.get('cpu_per_cycle_us', math.nan):.2f} "
+                f"(loop thread {q.get('cpu_loop_thread_us', math.nan):.2f}), "
                 f"missed {q.get('missed_per_10k', math.nan):.2f}, "
                 f"lateness p99 {q.get('lateness_p99_us', math.nan):.2f}"
             )
