@@ -515,7 +515,9 @@ class Daemon:
                     pet_cycles = cycles
                 next_pet = now + pet_every_s
             if now >= next_status:
-                notifier.status(self._status_text())
+                # (Only for a socket: the text needs a health snapshot, numpy percentiles.)
+                if notifier.enabled:
+                    notifier.status(self._status_text())
                 next_status = now + status_every_s
 
     def shutdown(self) -> None:
