@@ -37,7 +37,7 @@ can:
 
 # The host's fixed-rate control loop.
 control:
-  loop_hz: 100.0              # 20..1000
+  loop_hz: 100.0              # 10..1000
   cmd_timeout_s: 0.5          # setpoint older than this -> zero twist
   timeout_stop: ramp          # ramp: decelerate through the limiter; hard: zero at once
   out_of_range_setpoint: reject  # reject or clamp setpoints beyond limits.*.velocity (NaN/inf: always rejected)

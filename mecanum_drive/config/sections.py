@@ -116,7 +116,7 @@ class CanConfig:
 class ControlConfig:
     """The fixed-rate control loop and its safety behaviour."""
 
-    loop_hz: float = bounded(100.0, ge=20.0, le=1000.0)
+    loop_hz: float = bounded(100.0, ge=10.0, le=1000.0)
     #: A setpoint older than this is replaced by zero twist.
     cmd_timeout_s: float = bounded(0.5, gt=0.0, le=10.0)
     #: How a timed-out setpoint reaches zero: through the limiter's deceleration, or at once.

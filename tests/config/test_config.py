@@ -74,7 +74,7 @@ def test_wrong_type_is_rejected(raw: dict[str, Any]) -> None:
     raw["wheels"]["front_left"]["node_id"] = 1.5
     raw["control"]["gc_freeze"] = "yes"
     issues = issues_of(raw)
-    assert "control.loop_hz: got 'fast' (str), expected a number >= 20 and <= 1000" in issues
+    assert "control.loop_hz: got 'fast' (str), expected a number >= 10 and <= 1000" in issues
     assert (
         "wheels.front_left.node_id: got 1.5 (float), expected an integer >= 0 and <= 15" in issues
     )

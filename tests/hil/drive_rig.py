@@ -49,18 +49,20 @@ WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 #: tuned for a real robot computer and would trip on scheduling stalls alone, here:
 GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # The lowest rate the schema allows (default 100 Hz): a control cycle (limiter, IK, EKF)
-    # costs 4-15 ms in the guest, 0.4 ms on the host, and each cycle's four WheelCommands cost
-    # the Python simulator about 0.25 ms each on a host: at 50 Hz (200 frames/s) the guest's
-    # simulator took only 15-30 % of them (2026-12-17: strafes that did not move, boards'
-    # command watchdogs firing), and the daemon needed a whole guest CPU.
-    "control": {"loop_hz": 20.0, "cmd_timeout_s": 1.0},
+    # costs 4-15 ms in the guest, 0.4 ms on the host, and each of the simulator's events (a
+    # command, a board's frame) costs it about 0.1 ms on a host, 2-3 ms in the guest: at 50 Hz
+    # the guest's simulator took only 15-30 % of the commands (2026-12-17: strafes that did
+    # not move, boards' command watchdogs firing); at 20 Hz the simulator and the daemon
+    # still took 1.5 of the guest's 2 CPUs, and CI's machine, about twice as slow, fell
+    # behind the same way (2026-12-17).
+    "control": {"loop_hz": 10.0, "cmd_timeout_s": 1.0},
     # The simulator is the bottleneck: under emulation it needs most of one CPU to keep real
-    # time, and falls seconds behind when the host has other work.  Feedback at 20 Hz and
+    # time, and falls seconds behind when the host has other work.  Feedback at 10 Hz and
     # status at 5 Hz (default 100 Hz, 10 Hz) save it the most work (and the emulated kernel
     # every frame's delivery).  The boards' own command watchdog gets 5 s (default 0.1 s; the
     # schema's maximum): a simulator that falls behind must not trip it, a SIGKILLed daemon
     # still does.
-    "firmware": {"feedback_period_s": 0.05, "status_period_s": 0.2, "command_timeout_s": 5.0},
+    "firmware": {"feedback_period_s": 0.1, "status_period_s": 0.2, "command_timeout_s": 5.0},
     # A faster motor settles on its target sooner, and a settled wheel costs the simulator
     # one integration step per event instead of one per truth step; while a wheel changes
     # speed, a truth step of 10 ms (default 1 ms) costs a tenth (the motors are integrated
@@ -80,14 +82,14 @@ GUEST_OVERRIDES: Mapping[str, Mapping[str, Any]] = {
     # 2 more missed, 2 sequence errors in a window; docs/control.md): in the guest the
     # simulator falls 0.1-3 s behind and then sends only each board's newest frame, so its
     # counters jump and its frames come in bursts.  Here a stream is late only after about 5 s
-    # (feedback: (1.9 + 100) x 0.05 s) or 7.4 s (status: (1.9 + 35) x 0.2 s), inside the
+    # (feedback: (1.9 + 50) x 0.1 s) or 7.4 s (status: (1.9 + 35) x 0.2 s), inside the
     # staleness limits below; counter steps up to 14 pass; half a window of errors is
     # tolerated.  The default supervision is measured on the host (tools/campaign in
     # process, tests/command) and its bus errors on vcan (test_bus_faults.py).
     "supervision": {
         "feedback": {
             "tolerance": 0.9,
-            "miss_budget": 100,
+            "miss_budget": 50,
             "max_counter_delta": 14,
             "max_window_errors": 8,
         },

@@ -48,7 +48,7 @@ from tests.helpers import wait_for
 pytestmark = pytest.mark.vcan
 
 #: Simulator tick in the guest, Hz (as test_drive_scenarios.py).
-SIM_TICK_HZ = 100
+SIM_TICK_HZ = 20
 #: How long a health condition may take to show in the guest, s.
 SHOW_S = 60.0
 

@@ -49,7 +49,7 @@ GUEST_TIMEOUT_SCALE = 10.0
 #: The simulator's tick and truth rate in the guest (docs/hil.md: 1 kHz does not keep real time).
 #: Each truth line costs the simulator about 1 ms of a host's CPU, 10-20 ms in the guest: 50 Hz
 #: took most of a guest CPU.  The rows' times (0.1 s steps at 10 Hz) are not asserted here.
-SIM_TICK_HZ = 100.0
+SIM_TICK_HZ = 20.0  # (as test_drive_scenarios.py)
 TRUTH_RATE_HZ = 10.0
 #: The campaign polls the daemon's state every 10-20 ms, each time a new connection and a health
 #: snapshot: in the guest that took a whole CPU (the daemon's), and everything else waited.  Ten

@@ -64,8 +64,11 @@ SILENCE_S = 12.0
 #: The scenario file's fault: a one-off latch, 1 s after the simulation starts (before the daemon
 #: is ready: it imports for tens of seconds).
 STARTUP_FAULT = StartupScenario("front_left", "over_temperature", 1.0)
-#: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).
-SIM_TICK_HZ = 100
+#: Simulator tick in the guest, Hz (default 1000: the guest spends most of a CPU on it).  The
+#: runner wakes at each board's event anyway (every 25 ms at the guest's rates); the tick only
+#: bounds its sleep, and each empty wake-up costs it a receive call and its bookkeeping (100 Hz
+#: against 20 Hz: 16 % more of the simulator's CPU, measured on a host, 2026-12-17).
+SIM_TICK_HZ = 20
 #: SIGTERM, then SIGKILL after this long, for the rig's children at its teardown, s.
 CHILD_STOP_GRACE_S = 10.0
 #: The monitor's listening time, s.
