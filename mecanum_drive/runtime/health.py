@@ -19,15 +19,28 @@ from mecanum_drive.plain_data import to_plain
 
 
 class TimingWindow:
-    """The last ``size`` samples of a quantity (seconds), for percentiles without allocation."""
+    """The last ``size`` samples of a quantity (seconds), for percentiles without allocation.
 
-    __slots__ = ("_buf", "_count", "_max", "_next")
+    :meth:`percentiles_s` sorts the window (``np.percentile``: about 0.1 ms for 10,000 samples
+    on a host, several ms in the HIL VM), so its result is reused until more than 1 % of the
+    window's samples are newer than it (:data:`REFRESH_FRACTION`): every health snapshot
+    carried it, and a client polling health 4 times a second cost the emulated guest's daemon
+    7 % of its CPU in those percentiles alone (2026-12-17).  A window that is still filling
+    up, or small, recomputes at every new sample.
+    """
+
+    __slots__ = ("_added", "_buf", "_cached", "_count", "_max", "_next")
+
+    #: Percentiles are recomputed once more than ``count // REFRESH_FRACTION`` samples are new.
+    REFRESH_FRACTION = 100
 
     def __init__(self, size: int = 10_000) -> None:
         self._buf = np.zeros(size, dtype=np.float64)
         self._next = 0
         self._count = 0
         self._max = 0.0
+        self._added = 0
+        self._cached: tuple[int, tuple[float, ...], tuple[float, ...]] | None = None
 
     def add(self, value_s: float) -> None:
         """Record one sample."""
@@ -35,13 +48,23 @@ class TimingWindow:
         self._next = (self._next + 1) % self._buf.size
         self._count = min(self._count + 1, self._buf.size)
         self._max = max(self._max, value_s)
+        self._added += 1
 
     def percentiles_s(self, *qs: float) -> tuple[float, ...]:
-        """Percentiles (0-100) over the window; NaN when empty."""
+        """Percentiles (0-100) over the window; NaN when empty.  At most ``count // 100`` of
+        the window's samples are newer than the result (see the class)."""
         if self._count == 0:
             return tuple(math.nan for _ in qs)
+        added = self._added
+        cached = self._cached
+        if cached is not None:
+            at, cached_qs, values = cached
+            if cached_qs == qs and added - at <= self._count // self.REFRESH_FRACTION:
+                return values
         data = self._buf[: self._count]
-        return tuple(float(v) for v in np.percentile(data, qs))
+        values = tuple(float(v) for v in np.percentile(data, qs))
+        self._cached = (added, qs, values)
+        return values
 
     @property
     def max_s(self) -> float:
