@@ -54,10 +54,18 @@ class FeedbackSample:
 
 @dataclass(frozen=True, slots=True)
 class StatusSample:
-    """The newest WheelStatus of one board and its host monotonic reception time."""
+    """The newest WheelStatus of one board and its host monotonic reception time (as
+    :class:`FeedbackSample`: ``stamp_s`` when the reader got it, ``bus_stamp_s`` the bus's own
+    receive time on the same clock, or None)."""
 
     status: WheelStatus
     stamp_s: float
+    bus_stamp_s: float | None = None
+
+    @property
+    def sample_s(self) -> float:
+        """When the frame was on the bus, where known, else :attr:`stamp_s`."""
+        return self.stamp_s if self.bus_stamp_s is None else self.bus_stamp_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +199,8 @@ def board_views(
                 feedback_problem=(
                     None if supervisor is None else supervisor.problem(StreamKind.FEEDBACK, wheel)
                 ),
+                status_on_bus_s=None if st is None else st.sample_s,
+                feedback_on_bus_s=None if fb is None else fb.sample_s,
             )
         )
     return views

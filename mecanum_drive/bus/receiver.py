@@ -305,7 +305,7 @@ class FrameReceiver:
             if not self._counter_ok(type(decoded), wheel, decoded.counter):
                 return kind  # a repeated counter: a stuck sender, dropped (counted)
             if isinstance(decoded, WheelStatus):
-                status = StatusSample(decoded, now_s)
+                status = StatusSample(decoded, now_s, bus_stamp_s)
                 with self._lock:
                     self._status[wheel] = status
                 return kind

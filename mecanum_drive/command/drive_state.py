@@ -24,6 +24,16 @@ feedback never received or older than ``health.feedback_timeout_s``, and the boa
 (naming the frame that says so).  A stream still in INIT only holds an arm request back.
 Ages count up to the receive thread's last wake-up, so a hung receive thread shows as such
 (:mod:`~mecanum_drive.command.host_monitor`), never as stale boards.
+
+Answers, not echoes: frames that were on the bus before the drive's last ``CLEAR_FAULTS``, or
+before the ``ARM`` that began ``ARMING`` (:attr:`BoardView.status_on_bus_s`,
+:attr:`BoardView.feedback_on_bus_s`), are the board's past, not its answer.  An arm request
+after a clear waits until each board's status and feedback are from after the clear (rule ``no
+answer yet``); ``ARMING`` counts a board armed only on a frame from after the ARM.  Such frames
+reach the drive late when its receive thread works through a backlog: after the process was
+stopped or starved, ARMED reports from before the stop took the drive ACTIVE, and the fault the
+boards latched during the stop, read next, took it to FAULT (the HIL campaign's SIGKILL row after
+its SIGSTOP row, 2026-12-17).  Frames without a bus stamp (None) count as before.
 """
 
 from __future__ import annotations
@@ -31,7 +41,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from firmware_proto.messages import BoardAction, BoardState, FaultFlags
 from mecanum_drive.command import reasons
@@ -87,6 +97,10 @@ class BoardView:
     :param status_problem: the windowed supervision's verdict on the board's WheelStatus
         stream, when it is not VALID (rule ``starting`` in INIT).
     :param feedback_problem: the same for its WheelFeedback stream.
+    :param status_on_bus_s: when the last valid WheelStatus was on the bus (the kernel's
+        receive stamp where there is one, else when the host read it), on the clock of
+        :meth:`DriveStateMachine.step`'s ``now_s``; None: unknown.
+    :param feedback_on_bus_s: the same for the last valid WheelFeedback.
     """
 
     wheel: Wheel
@@ -100,6 +114,8 @@ class BoardView:
     armed_from: str | None = None
     status_problem: Reason | None = None
     feedback_problem: Reason | None = None
+    status_on_bus_s: float | None = None
+    feedback_on_bus_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +150,9 @@ class DriveStateMachine:
         self._entered_at_s = 0.0
         self._last_resend_s = 0.0
         self._last_disarm_s = -math.inf
+        #: The last CLEAR_FAULTS: frames on the bus before it are not the boards' answer (see
+        #: the module docstring).
+        self._cleared_at_s = -math.inf
         self._pending: list[Request] = []
         #: An arm request waits (up to the arming timeout) for boards whose status is in flight,
         #: e.g. right after clear_faults, before it is refused.
@@ -236,6 +255,37 @@ class DriveStateMachine:
                     return problem
         return None
 
+    def _unanswered(self, boards: Sequence[BoardView], now_s: float) -> Reason | None:
+        """The first board all of whose known frames were on the bus before the drive's last
+        CLEAR_FAULTS (the module docstring: answers, not echoes)."""
+        after_s = self._cleared_at_s
+        for board in boards:
+            stamps = [s for s in (board.status_on_bus_s, board.feedback_on_bus_s) if s is not None]
+            if stamps and min(stamps) < after_s:
+                older = min(stamps)
+                message = _STATUS if older == board.status_on_bus_s else _FEEDBACK
+                return Reason(
+                    board.wheel.value,
+                    reasons.NOT_ANSWERED,
+                    message,
+                    f"the last one was on the bus {after_s - older:.3f} s before the "
+                    f"clear_faults, {now_s - after_s:.3f} s ago",
+                )
+        return None
+
+    def _armed_after_arm(self, boards: Sequence[BoardView]) -> list[BoardView]:
+        """The boards, not armed where the frame that says armed was on the bus before the ARM
+        that began ARMING (the module docstring: answers, not echoes)."""
+        after_s = self._entered_at_s
+        out = []
+        for board in boards:
+            stamp = (
+                board.feedback_on_bus_s if board.armed_from == _FEEDBACK else board.status_on_bus_s
+            )
+            echo = board.armed and stamp is not None and stamp < after_s
+            out.append(replace(board, armed=False) if echo else board)
+        return out
+
     def _still_armed(self, boards: Sequence[BoardView], now_s: float) -> Reason | None:
         """Within :data:`DISARM_SETTLE_S` of a DISARM, the first board still reporting ARMED.
 
@@ -310,6 +360,7 @@ class DriveStateMachine:
                 )
         elif req is Request.CLEAR_FAULTS:
             actions.append(BoardAction.CLEAR_FAULTS)
+            self._cleared_at_s = now_s
             if state in (DriveState.FAULT, DriveState.ESTOP):
                 self._enter(DriveState.DISABLED, f"faults cleared (was {state.value})", now_s)
         elif req is Request.DISARM:
@@ -345,9 +396,13 @@ class DriveStateMachine:
             actions.extend(self._apply(self._pending.pop(0), now_s, boards))
 
         if self._state is DriveState.DISABLED and self._arm_deadline_s is not None:
-            problem = self._first_problem(
-                boards, receiver_alive, host_problems, need_armed=False, to_arm=True
-            ) or self._still_armed(boards, now_s)
+            problem = (
+                self._first_problem(
+                    boards, receiver_alive, host_problems, need_armed=False, to_arm=True
+                )
+                or self._unanswered(boards, now_s)
+                or self._still_armed(boards, now_s)
+            )
             if problem is None:
                 self._arm_deadline_s = None
                 actions.append(BoardAction.ARM)
@@ -359,6 +414,8 @@ class DriveStateMachine:
                 self._reason = f"arm pending: {problem}"
 
         state = self._state
+        if state is DriveState.ARMING:
+            boards = self._armed_after_arm(boards)
         if state in (DriveState.ARMING, DriveState.ACTIVE):
             problem = self._first_problem(
                 boards, receiver_alive, host_problems, need_armed=state is DriveState.ACTIVE

@@ -54,6 +54,9 @@ NOT_ARMED = "not armed"
 #: An arm request waits: the board still reports ARMED from before the drive's DISARM took
 #: effect (arming on that report would go ACTIVE on a stale frame and fault on the next one).
 STILL_ARMED = "still armed"
+#: An arm request waits: the board's frames were all on the bus before the drive's last
+#: CLEAR_FAULTS (read late, from a backlog), so they are not its answer to it yet.
+NOT_ANSWERED = "no answer yet"
 #: The board implements another protocol major than the DBC's ProtocolVersion.
 FIRMWARE_MISMATCH = "firmware mismatch"
 #: The control loop did not run for longer than the boards' command watchdog.
@@ -91,6 +94,7 @@ RULES = (
     IN_FAULT,
     NOT_ARMED,
     STILL_ARMED,
+    NOT_ANSWERED,
     ARMING_TIMED_OUT,
 )
 

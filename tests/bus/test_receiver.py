@@ -27,7 +27,7 @@ from firmware_proto.messages import (
     WheelStatus,
 )
 from mecanum_drive.bus.can_port import CanDriveHardware
-from mecanum_drive.bus.port import LinkStats
+from mecanum_drive.bus.port import LinkStats, board_views
 from mecanum_drive.bus.receiver import (
     ARRIVAL_WINDOW,
     CAN_ERR_ACK,
@@ -90,6 +90,27 @@ def test_receiver_keeps_the_newest_sample_per_board(robot_config: RobotConfig) -
     assert snap.stats.frames_received == 4
     # The second feedback frame had no bus stamp: timed when read, counted.
     assert snap.stats.reader_stamped_frames == 1
+
+
+def test_board_views_say_when_each_boards_frames_were_on_the_bus(
+    robot_config: RobotConfig,
+) -> None:
+    """The drive state machine tells a board's answer from an echo of its past by these
+    (drive_state: answers, not echoes): the bus stamp where there is one, else when read."""
+    rx = FrameReceiver(robot_config)
+    status = WheelStatus(2, BoardState.ARMED, FaultFlags(0), 24.0, 1.0, 35.0, 1, 0, 0, 0)
+    rx.receive(_frame(status), 5.0, 1.5)  # read at 5.0, on the bus at 1.5: a backlog
+    rx.receive(_feedback(2, 100, 0), 5.01)  # no bus stamp
+    snap = rx.snapshot(5.05, TxCounters())
+    assert (snap.status[Wheel.REAR_LEFT].stamp_s, snap.status[Wheel.REAR_LEFT].sample_s) == (
+        5.0,
+        1.5,
+    )
+    view = next(v for v in board_views(snap, 5.05) if v.wheel is Wheel.REAR_LEFT)
+    assert (view.status_on_bus_s, view.feedback_on_bus_s) == (1.5, 5.01)
+    assert view.status_age_s == pytest.approx(0.05)  # staleness still counts from the read
+    other = next(v for v in board_views(snap, 5.05) if v.wheel is Wheel.FRONT_LEFT)
+    assert (other.status_on_bus_s, other.feedback_on_bus_s) == (None, None)
 
 
 def test_receiver_counter_rule_drops_repeats_and_counts_skips(robot_config: RobotConfig) -> None:

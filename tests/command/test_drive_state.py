@@ -327,3 +327,109 @@ def test_boards_still_armed_after_the_settle_time_are_taken_as_armed() -> None:
     out = fsm.step(0.6, boards(all_armed=True), True)
     assert out.actions == (BoardAction.ARM,)
     assert out.state is DriveState.ACTIVE  # ARMING and, on the same reports, ACTIVE
+
+
+NO_FAULTS = FaultFlags(0)
+
+
+def stamped(
+    on_bus_s: float, all_armed: bool = False, faults: FaultFlags = NO_FAULTS
+) -> list[BoardView]:
+    """Four boards whose last status and feedback were on the bus at ``on_bus_s``."""
+    return [
+        dataclasses.replace(
+            b,
+            status_on_bus_s=on_bus_s,
+            feedback_on_bus_s=on_bus_s,
+            faults=faults,
+            state=BoardState.FAULT if faults else b.state,
+        )
+        for b in boards(all_armed=all_armed)
+    ]
+
+
+def faulted_fsm() -> DriveStateMachine:
+    """ACTIVE, then FAULT on a latched COMMAND_TIMEOUT (as after the daemon was stopped)."""
+    fsm = active_fsm()
+    out = fsm.step(0.5, stamped(0.45, all_armed=True, faults=FaultFlags.COMMAND_TIMEOUT), True)
+    assert out.state is DriveState.FAULT
+    return fsm
+
+
+def test_arming_counts_only_armed_reports_sent_after_the_arm() -> None:
+    """Found in the HIL campaign (SIGKILL row after SIGSTOP, 2026-12-17): a daemon working
+    through a backlog read the boards' ARMED reports from before it was stopped and went ACTIVE
+    on them (then FAULT on the fault latched meanwhile, read next).  ARMED frames that were on
+    the bus before the ARM are not its answer; before, the drive went ACTIVE on the same step."""
+    fsm = active_fsm()
+    fsm.request(Request.DISARM)
+    assert fsm.step(0.1, stamped(0.05, all_armed=False), True).state is DriveState.DISABLED
+    fsm.request(Request.ARM)
+    # Read at 1.0, but on the bus at 0.4, before the ARM: armed (an echo of the past).
+    out = fsm.step(1.0, stamped(0.4, all_armed=True), True)
+    assert out.state is DriveState.ARMING
+    assert out.actions == (BoardAction.ARM,)
+    assert fsm.step(1.1, stamped(0.4, all_armed=True), True).state is DriveState.ARMING
+    assert fsm.step(1.15, stamped(0.99, all_armed=True), True).state is DriveState.ARMING
+    # The answer: armed, on the bus after the ARM.
+    assert fsm.step(1.2, stamped(1.05, all_armed=True), True).state is DriveState.ACTIVE
+
+
+def test_an_arm_after_clear_faults_waits_for_the_boards_answer_to_the_clear() -> None:
+    """The backlog after a stop: frames from before the clear, ARMED without faults (before the
+    stop), then the fault latched during it.  The arm waits for frames from after the clear;
+    before, it armed at once on the first and faulted on the second."""
+    fsm = faulted_fsm()
+    fsm.request(Request.CLEAR_FAULTS)
+    fsm.request(Request.ARM)
+    out = fsm.step(1.0, stamped(0.4, all_armed=True), True)
+    assert out.state is DriveState.DISABLED
+    assert out.actions == (BoardAction.CLEAR_FAULTS,)
+    assert out.reason == (
+        "arm pending: front_left: no answer yet (WheelStatus: the last one was on the bus "
+        "0.600 s before the clear_faults, 0.000 s ago)"
+    )
+    out = fsm.step(1.1, stamped(0.9, faults=FaultFlags.COMMAND_TIMEOUT), True)
+    assert out.state is DriveState.DISABLED
+    assert "COMMAND_TIMEOUT" in out.reason
+    # The boards' answer: cleared (IDLE), on the bus after the clear.
+    out = fsm.step(1.2, stamped(1.05), True)
+    assert out.state is DriveState.ARMING
+    assert out.actions == (BoardAction.ARM,)
+    assert fsm.step(1.3, stamped(1.25, all_armed=True), True).state is DriveState.ACTIVE
+
+
+def test_a_fault_reported_after_clear_faults_still_holds_the_arm_back() -> None:
+    """A board whose clear did not take says so in a frame after the clear: that counts, and
+    the arm is refused after the arming timeout, naming the fault."""
+    fsm = faulted_fsm()
+    fsm.request(Request.CLEAR_FAULTS)
+    fsm.request(Request.ARM)
+    out = fsm.step(1.0, stamped(0.9, faults=FaultFlags.COMMAND_TIMEOUT), True)
+    assert out.state is DriveState.DISABLED
+    out = fsm.step(1.1, stamped(1.05, faults=FaultFlags.COMMAND_TIMEOUT), True)
+    assert out.state is DriveState.DISABLED
+    assert out.actions == ()
+    out = fsm.step(2.1, stamped(2.05, faults=FaultFlags.COMMAND_TIMEOUT), True)
+    assert out.state is DriveState.DISABLED
+    assert out.reason.startswith("arm refused: front_left: fault COMMAND_TIMEOUT")
+
+
+def test_a_board_that_never_answers_the_clear_refuses_the_arm_in_time() -> None:
+    fsm = faulted_fsm()
+    fsm.request(Request.CLEAR_FAULTS)
+    fsm.request(Request.ARM)
+    assert fsm.step(1.0, stamped(0.95), True).state is DriveState.DISABLED
+    out = fsm.step(2.01, stamped(0.95), True)
+    assert out.state is DriveState.DISABLED
+    assert out.reason.startswith("arm refused: front_left: no answer yet")
+    assert out.actions == ()
+
+
+def test_a_fault_reported_after_the_arm_faults_the_arming() -> None:
+    fsm = DriveStateMachine(HEALTH)
+    fsm.request(Request.ARM)
+    assert fsm.step(1.0, stamped(0.95), True).state is DriveState.ARMING
+    out = fsm.step(1.1, stamped(1.05, faults=FaultFlags.OVER_TEMPERATURE), True)
+    assert out.state is DriveState.FAULT
+    assert "OVER_TEMPERATURE" in out.reason
