@@ -200,3 +200,34 @@ def test_supervision_cross_field_rules_name_the_keys(raw: dict[str, Any]) -> Non
         "unless an IMU is on the bus",
         "supervision.transmit_window_s: got 0.015, expected at least two control periods (0.02 s)",
     ]
+
+
+# odometry.max_update_hz (the odometry feed's rate, tests/odometry/test_feed.py)
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        (0, "odometry.max_update_hz: got 0, expected a number >= 10 and <= 1000"),
+        (5000.0, "odometry.max_update_hz: got 5000.0, expected a number >= 10 and <= 1000"),
+        ("fast", "odometry.max_update_hz: got 'fast' (str), expected a number >= 10 and <= 1000"),
+    ],
+)
+def test_max_update_hz_out_of_range_is_named(
+    raw: dict[str, Any], value: object, expected: str
+) -> None:
+    raw["odometry"]["max_update_hz"] = value
+    assert issues_of(raw) == [expected]
+
+
+def test_max_update_hz_slower_than_the_sample_interval_is_a_conflict(
+    raw: dict[str, Any],
+) -> None:
+    # An update every 0.1 s would give each wheel a 0.1 s interval: re-synchronised, not fused.
+    raw["odometry"]["max_update_hz"] = 10.0
+    raw["odometry"]["max_sample_interval_s"] = 0.1
+    issues = issues_of(raw)
+    assert len(issues) == 1, issues
+    assert issues[0].startswith(
+        "odometry.max_update_hz: got 10, expected more than 1 / max_sample_interval_s (10 Hz)"
+    ), issues

@@ -3,24 +3,20 @@ built only for readers, and a loop that never waits for the filter (issue 18).""
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import itertools
 import math
-from typing import Any, cast
+from typing import cast
 
 import pytest
-import yaml
 
 from firmware_proto.messages import FeedbackFlags
 from mecanum_drive.bus.port import FeedbackSample, LinkStats, RxSnapshot
 from mecanum_drive.command.controller import CycleResult
-from mecanum_drive.config import RobotConfig, parse_config
+from mecanum_drive.config import RobotConfig
 from mecanum_drive.core.wheels import WHEEL_ORDER
-from mecanum_drive.errors import ConfigError
 from mecanum_drive.odometry.estimator import Odometry, WheelSample
 from mecanum_drive.odometry.feed import OdometryFeed
-from tests.conftest import DEFAULT_CONFIG
 from tests.odometry.test_odometry import FakeWheels
 
 LOOP_DT_S = 0.001
@@ -158,46 +154,6 @@ def test_feed_never_waits_for_the_filter_lock(robot_config: RobotConfig) -> None
     feed(0.011, NO_RESULT, _rx(wheels, 0.011))
     assert feed.updates == 2
     assert feed.snapshot().pose.x == pytest.approx(0.003, abs=2e-4)
-
-
-@pytest.fixture
-def raw() -> dict[str, Any]:
-    data: dict[str, Any] = yaml.safe_load(DEFAULT_CONFIG.read_text())
-    return copy.deepcopy(data)
-
-
-def _issues(data: object) -> list[str]:
-    with pytest.raises(ConfigError) as info:
-        parse_config(data, "test.yaml")
-    return [str(issue) for issue in info.value.issues]
-
-
-@pytest.mark.parametrize(
-    ("value", "expected"),
-    [
-        (0, "odometry.max_update_hz: got 0, expected a number >= 10 and <= 1000"),
-        (5000.0, "odometry.max_update_hz: got 5000.0, expected a number >= 10 and <= 1000"),
-        ("fast", "odometry.max_update_hz: got 'fast' (str), expected a number >= 10 and <= 1000"),
-    ],
-)
-def test_max_update_hz_out_of_range_is_named(
-    raw: dict[str, Any], value: object, expected: str
-) -> None:
-    raw["odometry"]["max_update_hz"] = value
-    assert _issues(raw) == [expected]
-
-
-def test_max_update_hz_slower_than_the_sample_interval_is_a_conflict(
-    raw: dict[str, Any],
-) -> None:
-    # An update every 0.1 s would give each wheel a 0.1 s interval: re-synchronised, not fused.
-    raw["odometry"]["max_update_hz"] = 10.0
-    raw["odometry"]["max_sample_interval_s"] = 0.1
-    issues = _issues(raw)
-    assert len(issues) == 1, issues
-    assert issues[0].startswith(
-        "odometry.max_update_hz: got 10, expected more than 1 / max_sample_interval_s (10 Hz)"
-    ), issues
 
 
 def test_default_max_update_hz(robot_config: RobotConfig) -> None:
