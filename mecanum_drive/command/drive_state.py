@@ -256,8 +256,8 @@ class DriveStateMachine:
         return None
 
     def _unanswered(self, boards: Sequence[BoardView], now_s: float) -> Reason | None:
-        """The first board all of whose known frames were on the bus before the drive's last
-        CLEAR_FAULTS (the module docstring: answers, not echoes)."""
+        """The first board whose last status or last feedback was on the bus before the
+        drive's last CLEAR_FAULTS (the module docstring: answers, not echoes)."""
         after_s = self._cleared_at_s
         for board in boards:
             stamps = [s for s in (board.status_on_bus_s, board.feedback_on_bus_s) if s is not None]
