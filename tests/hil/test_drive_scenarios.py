@@ -8,10 +8,10 @@ talk only over vcan and the socket; ``mecanum-drive monitor --once`` is a fourth
 Cost is the constraint: under the emulated guest each child spends 30-60 s importing numpy (the
 daemon also scipy and filterpy), so the simulator and the daemon start ONCE for this module and
 the scenarios run in sequence against them, in file order, each restoring the state it needs
-(``clear_faults`` + ``arm``) first.  Both run with :data:`drive_rig.GUEST_OVERRIDES` (20 Hz
-loop, 20 Hz feedback, timeouts of many periods: the guest runs 10-50x slower than a host, the
+(``clear_faults`` + ``arm``) first.  Both run with :data:`drive_rig.GUEST_OVERRIDES` (10 Hz
+loop, 10 Hz feedback, timeouts of many periods: the guest runs 10-50x slower than a host, the
 simulator needs most of a CPU there, and a stall must not look like a fault; the docstring of
-GUEST_OVERRIDES says why each value), the simulator with a 100 Hz tick (``--tick-hz``; frames
+GUEST_OVERRIDES says why each value), the simulator with a 20 Hz tick (``--tick-hz``; frames
 still leave at their own times).  The simulator starts with a scenario file (``front_left``
 latches OVER_TEMPERATURE once, at once: the first scenario must see it block the arm and clear
 it); the silent board is made silent when the test wants it, through the simulator's control
